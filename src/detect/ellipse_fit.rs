@@ -1,0 +1,1 @@
+//! Halíř–Flusser.

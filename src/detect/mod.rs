@@ -1,0 +1,25 @@
+//! Marker detection (§III-D): an ellipse (u, v, a, b, φ) and a presence score from an ROI.
+
+pub mod ellipse_fit;
+pub mod traditional;
+
+use crate::types::{Detection, RgbImage};
+
+/// Errors of the detection stage.
+#[derive(Debug, thiserror::Error)]
+pub enum DetectError {
+    #[error("invalid detector parameter {name} = {value}: {allowed}")]
+    InvalidParameter {
+        name: &'static str,
+        value: String,
+        allowed: &'static str,
+    },
+}
+
+/// A detector sees pixels only: it gets one ROI image and answers in that image's pixels.
+pub trait Detector: Send {
+    /// Short name for reports ("traditional", "cnn").
+    fn name(&self) -> &'static str;
+    /// Finds the marker in `roi`, or `None` when it is not there.
+    fn detect(&mut self, roi: &RgbImage) -> Option<Detection>;
+}

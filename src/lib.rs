@@ -1,0 +1,11 @@
+//! ptzloc: a ground PTZ camera as a 3D localisation system for a robot carrying a circular LED
+//! ring (Oh et al., "Marker-Based Localisation System Using an Active PTZ Camera and CNN-Based
+//! Ellipse Detection"). Section and equation numbers in comments are the paper's.
+
+pub mod control;
+pub mod detect;
+pub mod estimate;
+pub mod geometry;
+pub mod ptz;
+pub mod sim;
+pub mod types;

@@ -1,0 +1,113 @@
+//! PTZ cameras (§III-E): the trait every camera implements, the zoom table, and the simulated
+//! camera.
+
+pub mod virtual_ptz;
+
+use serde::{Deserialize, Serialize};
+
+/// Errors talking to a PTZ camera.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PtzError {
+    #[error("camera did not answer within {timeout_ms} ms")]
+    Timeout { timeout_ms: u64 },
+    #[error("camera is busy; try again")]
+    Busy,
+    #[error("camera rejected the command: {0}")]
+    Rejected(String),
+    #[error("zoom state {state} is outside the zoom table (0..={max})")]
+    ZoomOutOfRange { state: u8, max: u8 },
+    #[error("camera reply could not be parsed: {0}")]
+    Garbled(String),
+}
+
+/// What the controller asks a camera to do. Angles are ours: pan positive left, tilt positive up.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum PtzCommand {
+    /// Steer by speed (rad/s); the rate holds until the next command.
+    PanTiltRate { pan_rad_s: f64, tilt_rad_s: f64 },
+    /// Go to an absolute pan/tilt.
+    PanTiltAbsolute { pan_rad: f64, tilt_rad: f64 },
+    /// Go to a zoom state of the zoom table.
+    Zoom { state: u8 },
+    /// Stop pan/tilt motion.
+    Stop,
+}
+
+/// A timestamped position reply: where the head was at `t_s` (monotonic clock of the frames).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PtzReport {
+    pub t_s: f64,
+    pub pan_rad: f64,
+    pub tilt_rad: f64,
+    pub zoom_state: u8,
+}
+
+/// A pan/tilt/zoom camera. Real ones speak a protocol; the simulated one models latency and limits.
+pub trait PtzCamera: Send {
+    /// Sends a command. It takes effect after the camera's latency; this call does not wait for it.
+    fn command(&mut self, cmd: PtzCommand) -> Result<(), PtzError>;
+    /// Asks for the head's position. The reply says for which time it holds.
+    fn query(&mut self) -> Result<PtzReport, PtzError>;
+}
+
+/// The predefined zoom states and their calibrated horizontal field of view (§III-E).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoomTable {
+    /// HFOV per state, radians, widest first.
+    pub hfov_rad: Vec<f64>,
+}
+
+impl ZoomTable {
+    /// The paper's AW-HE40 calibration: 54, 45.01, 37.87, 30.67, 24.21, 18.11, 12.99, 8.59°.
+    pub fn paper() -> Self {
+        ZoomTable {
+            hfov_rad: [54.0, 45.01, 37.87, 30.67, 24.21, 18.11, 12.99, 8.59]
+                .iter()
+                .map(|d: &f64| d.to_radians())
+                .collect(),
+        }
+    }
+
+    pub fn max_state(&self) -> u8 {
+        (self.hfov_rad.len() - 1) as u8
+    }
+
+    /// HFOV of a state; states past the table clamp to its ends.
+    pub fn hfov(&self, state: u8) -> f64 {
+        self.hfov_rad[(state as usize).min(self.hfov_rad.len() - 1)]
+    }
+}
+
+impl Default for ZoomTable {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+/// Interpolates the pose at time `t` from timestamped reports (sorted by time). Outside the span
+/// the nearest report holds; zoom takes the state of the report at or before `t`.
+pub fn interpolate_pose(reports: &[PtzReport], t: f64) -> Option<crate::types::PtzPose> {
+    use crate::types::PtzPose;
+    let first = reports.first()?;
+    let last = reports.last()?;
+    let pose = |r: &PtzReport| PtzPose {
+        pan_rad: r.pan_rad,
+        tilt_rad: r.tilt_rad,
+        zoom_state: r.zoom_state,
+    };
+    if t <= first.t_s {
+        return Some(pose(first));
+    }
+    if t >= last.t_s {
+        return Some(pose(last));
+    }
+    let i = reports.partition_point(|r| r.t_s <= t);
+    let (r0, r1) = (&reports[i - 1], &reports[i]);
+    let span = r1.t_s - r0.t_s;
+    let k = if span > 0.0 { (t - r0.t_s) / span } else { 1.0 };
+    Some(PtzPose {
+        pan_rad: r0.pan_rad + k * crate::geometry::wrap_pi(r1.pan_rad - r0.pan_rad),
+        tilt_rad: r0.tilt_rad + k * (r1.tilt_rad - r0.tilt_rad),
+        zoom_state: r0.zoom_state,
+    })
+}
