@@ -1,1 +1,5 @@
 //! Estimation (§III-F).
+
+pub mod butterworth;
+pub mod particle;
+pub mod range;
