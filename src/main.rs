@@ -1,1 +1,171 @@
-fn main() {}
+//! The `ptzloc` command line: parses, dispatches to the library, maps errors to exit codes.
+//!
+//! Exit codes: 0 success; 1 a run failed; 2 bad command line (clap); 65 bad input data (a
+//! trajectory file that does not parse); 66 an input file that cannot be read; 73 an output that
+//! cannot be written. (78, EX_CONFIG, is reserved for bad configuration files: the systemd unit
+//! names it in RestartPreventExitStatus.)
+
+use clap::{Parser, Subcommand, ValueEnum};
+use ptzloc::estimate::localiser::RangeFilter;
+use ptzloc::sim::report::Report;
+use ptzloc::sim::runner::{self, DetectorChoice, SimError, SimOptions};
+use ptzloc::sim::scenario::{Scenario, ScenarioError};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+const EXIT_FAILURE: u8 = 1;
+const EXIT_DATAERR: u8 = 65;
+const EXIT_NOINPUT: u8 = 66;
+const EXIT_CANTCREAT: u8 = 73;
+const EXIT_USAGE: u8 = 2;
+
+#[derive(Parser)]
+#[command(name = "ptzloc", version, about = "One ground PTZ camera as a 3D localisation system for a robot carrying a circular LED ring")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the whole pipeline against the built-in simulator and print the accuracy report.
+    Sim(SimArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum DetectorArg {
+    /// Colour threshold → contours → direct least-squares ellipse fit (the paper's baseline).
+    Traditional,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum FilterArg {
+    /// Adaptive particle filter, σ = max(λ|φ|·eccentricity weight, σmin) (ours).
+    Apf,
+    /// The paper's adaptive particle filter, σ = max(λ|φ|, σmin).
+    ApfPaper,
+    /// Particle filter with fixed σ = 0.5 m.
+    Pf,
+    /// 1st-order Butterworth at 1 Hz on ρ.
+    Butterworth,
+    /// ρ straight from the ring's size.
+    None,
+}
+
+#[derive(clap::Args)]
+struct SimArgs {
+    /// Built-in scenario: s-path, indoor-square, indoor-dark, outdoor-square.
+    #[arg(long, default_value = "s-path", conflicts_with = "trajectory")]
+    scenario: String,
+    /// A trajectory CSV instead: t_s,x_m,y_m,z_m[,roll_rad,pitch_rad,yaw_rad] in the camera base frame.
+    #[arg(long, value_name = "FILE.csv")]
+    trajectory: Option<PathBuf>,
+    /// The detector that drives the loop.
+    #[arg(long, value_enum, default_value = "traditional")]
+    detector: DetectorArg,
+    /// The filter that feeds outputs (the report always shows every chain).
+    #[arg(long, value_enum, default_value = "apf")]
+    filter: FilterArg,
+    /// Camera frame rate.
+    #[arg(long, default_value_t = 12.5)]
+    fps: f64,
+    /// Seed of every random choice in the run (scene, noise, wobble, filters).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Frames delivered by the camera (simulated time = N/fps); default: the whole path.
+    #[arg(long)]
+    frames: Option<u64>,
+    /// Print the report as one JSON document.
+    #[arg(long)]
+    json: bool,
+    /// Write frames.csv, estimates.jsonl, report.json/.txt and PNG plots here.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Also write every processed frame as JPEG under DIR/frames (needs --out).
+    #[arg(long, requires = "out")]
+    save_frames: bool,
+    /// No progress on stderr.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Sim(a) => sim(a),
+    }
+}
+
+fn fail(code: u8, msg: impl std::fmt::Display) -> ExitCode {
+    eprintln!("ptzloc: error: {msg}");
+    ExitCode::from(code)
+}
+
+fn sim(a: SimArgs) -> ExitCode {
+    let scenario = match &a.trajectory {
+        Some(p) => Scenario::from_csv(p),
+        None => Scenario::builtin(&a.scenario, a.seed),
+    };
+    let scenario = match scenario {
+        Ok(s) => s,
+        Err(e @ ScenarioError::Io { .. }) => return fail(EXIT_NOINPUT, e),
+        Err(e @ ScenarioError::UnknownScenario(_)) => return fail(EXIT_USAGE, e),
+        Err(e) => return fail(EXIT_DATAERR, e),
+    };
+    let opts = SimOptions {
+        fps: a.fps,
+        seed: a.seed,
+        frames: a.frames,
+        detector: match a.detector {
+            DetectorArg::Traditional => DetectorChoice::Traditional,
+        },
+        output_filter: match a.filter {
+            FilterArg::Apf => RangeFilter::ApfEccentric,
+            FilterArg::ApfPaper => RangeFilter::Apf,
+            FilterArg::Pf => RangeFilter::ParticleFixed(0.5),
+            FilterArg::Butterworth => RangeFilter::Butterworth,
+            FilterArg::None => RangeFilter::None,
+        },
+        keep_frames: a.save_frames,
+        ..SimOptions::default()
+    };
+    let quiet = a.quiet;
+    let mut last_pct = u64::MAX;
+    let run = runner::run(&scenario, &opts, |done, total| {
+        let pct = done * 100 / total;
+        if !quiet && pct / 10 != last_pct / 10 {
+            last_pct = pct;
+            eprint!("\rsimulating {}: {done}/{total} frames ({pct} %)", scenario.name);
+            if done == total {
+                eprintln!();
+            }
+        }
+    });
+    let run = match run {
+        Ok(r) => r,
+        Err(e @ SimError::Option { .. }) => return fail(EXIT_USAGE, e),
+        Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    let report = Report::from_run(&run);
+    if let Some(dir) = &a.out {
+        match ptzloc::sim::out::write_all(dir, &run, &report) {
+            Ok(files) => {
+                if !quiet {
+                    eprintln!("wrote {} files under {}", files.len(), dir.display());
+                }
+            }
+            Err(e) => return fail(EXIT_CANTCREAT, e),
+        }
+    }
+    let mut out = std::io::stdout().lock();
+    let text = if a.json {
+        serde_json::to_string_pretty(&report).unwrap_or_default() + "\n"
+    } else {
+        report.to_text()
+    };
+    if out.write_all(text.as_bytes()).is_err() {
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    ExitCode::SUCCESS
+}

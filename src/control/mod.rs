@@ -1,1 +1,507 @@
-//! Control (§III-E).
+//! Active PTZ control (§III-E): where to look for the marker in the next frame (the ROI, or the
+//! sliding-window search when it is lost), the zoom rule and the pan/tilt rule.
+
+use crate::geometry::{self, CameraView, Vec3};
+use crate::ptz::{PtzCommand, ZoomTable};
+use crate::types::{Detection, PtzPose, Roi};
+use serde::{Deserialize, Serialize};
+
+/// Errors in the controller's parameters.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    #[error("controller parameter {name} = {value} is out of range: {allowed}")]
+    OutOfRange {
+        name: &'static str,
+        value: f64,
+        allowed: &'static str,
+    },
+}
+
+/// The controller's tunables, with the paper's values as defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerParams {
+    /// ROI side in full-frame pixels (§III-D.1: 448).
+    pub roi_px: u32,
+    /// Overlap between sliding windows when the marker is lost (§III-D.1: 50 px).
+    pub window_overlap_px: u32,
+    /// Zoom in when 2a < this fraction of the ROI width (§III-E.1: 1/4).
+    pub zoom_in_fraction: f64,
+    /// Zoom out when 2a > this fraction of the ROI width (§III-E.1: 7/12).
+    pub zoom_out_fraction: f64,
+    /// Interval between marker-size checks (§III-E.1: 1 s).
+    pub zoom_interval_s: f64,
+    /// Pan/tilt act only when |θ| exceeds this (Eq. (3): 1°).
+    pub dead_band_deg: f64,
+    /// Scaling factor s of Eq. (3): command θ/s per control step.
+    pub gain_divisor: f64,
+    /// After this long without a detection the marker counts as lost: stop, zoom out, search.
+    pub lost_after_s: f64,
+    /// While searching, zoom out one state per this interval.
+    pub search_zoom_out_interval_s: f64,
+    /// Do not zoom in unless the marker stays this far inside the frame at the new field of view
+    /// (a fraction of the half-width); the paper has no such guard.
+    pub zoom_in_margin: f64,
+    /// Largest |tilt| at which pan is still commanded at full gain; above it pan is scaled down
+    /// because near 90° pan is ill-conditioned (DESIGN: limit it).
+    pub pan_tilt_limit_deg: f64,
+}
+
+impl Default for ControllerParams {
+    fn default() -> Self {
+        ControllerParams {
+            roi_px: 448,
+            window_overlap_px: 50,
+            zoom_in_fraction: 0.25,
+            zoom_out_fraction: 7.0 / 12.0,
+            zoom_interval_s: 1.0,
+            dead_band_deg: 1.0,
+            gain_divisor: 4.0,
+            lost_after_s: 0.5,
+            search_zoom_out_interval_s: 1.0,
+            zoom_in_margin: 0.6,
+            pan_tilt_limit_deg: 80.0,
+        }
+    }
+}
+
+impl ControllerParams {
+    pub fn validate(&self) -> Result<(), ControlError> {
+        let check = |name, value: f64, ok: bool, allowed| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(ControlError::OutOfRange {
+                    name,
+                    value,
+                    allowed,
+                })
+            }
+        };
+        check(
+            "roi_px",
+            self.roi_px as f64,
+            (64..=1080).contains(&self.roi_px),
+            "64 to 1080 pixels",
+        )?;
+        check(
+            "window_overlap_px",
+            self.window_overlap_px as f64,
+            self.window_overlap_px < self.roi_px / 2,
+            "0 to half of roi_px",
+        )?;
+        check(
+            "zoom_in_fraction",
+            self.zoom_in_fraction,
+            self.zoom_in_fraction > 0.0 && self.zoom_in_fraction < self.zoom_out_fraction,
+            "above 0 and below zoom_out_fraction",
+        )?;
+        check(
+            "zoom_out_fraction",
+            self.zoom_out_fraction,
+            self.zoom_out_fraction <= 1.0,
+            "at most 1",
+        )?;
+        check(
+            "zoom_interval_s",
+            self.zoom_interval_s,
+            self.zoom_interval_s >= 0.0,
+            "0 s or more",
+        )?;
+        check(
+            "dead_band_deg",
+            self.dead_band_deg,
+            (0.0..=20.0).contains(&self.dead_band_deg),
+            "0 to 20 degrees",
+        )?;
+        check(
+            "gain_divisor",
+            self.gain_divisor,
+            self.gain_divisor >= 1.0,
+            "1 or more",
+        )?;
+        check(
+            "lost_after_s",
+            self.lost_after_s,
+            self.lost_after_s >= 0.0,
+            "0 s or more",
+        )?;
+        Ok(())
+    }
+}
+
+/// Tracking (one ROI around the marker) or searching (sliding windows over the whole frame).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    Search,
+    Track,
+}
+
+/// The sliding windows over a frame: `side`-pixel squares overlapping by `overlap` pixels, the
+/// last row and column pushed back inside the frame (§III-D.1).
+pub fn sliding_windows(width: u32, height: u32, side: u32, overlap: u32) -> Vec<Roi> {
+    let starts = |len: u32| -> Vec<u32> {
+        if len <= side {
+            return vec![0];
+        }
+        let stride = side - overlap;
+        let mut v = Vec::new();
+        let mut x = 0;
+        while x + side < len {
+            v.push(x);
+            x += stride;
+        }
+        v.push(len - side);
+        v
+    };
+    let (xs, ys) = (starts(width), starts(height));
+    let (w, h) = (side.min(width), side.min(height));
+    ys.iter()
+        .flat_map(|&y| xs.iter().map(move |&x| Roi { x, y, w, h }))
+        .collect()
+}
+
+/// A square ROI of `side` pixels centred as near (u, v) as the frame allows.
+pub fn roi_around(u: f64, v: f64, width: u32, height: u32, side: u32) -> Roi {
+    let (w, h) = (side.min(width), side.min(height));
+    let x = (u - w as f64 / 2.0).round().clamp(0.0, (width - w) as f64) as u32;
+    let y = (v - h as f64 / 2.0).round().clamp(0.0, (height - h) as f64) as u32;
+    Roi { x, y, w, h }
+}
+
+/// The decision of the zoom rule of §III-E.1 for an observed diameter 2a (pixels) and ROI width.
+pub fn zoom_step(diameter_px: f64, roi_px: f64, p: &ControllerParams) -> i32 {
+    if diameter_px < p.zoom_in_fraction * roi_px {
+        1
+    } else if diameter_px > p.zoom_out_fraction * roi_px {
+        -1
+    } else {
+        0
+    }
+}
+
+/// The pan/tilt rule of Eq. (3) for angular offsets (θp, θt): θ/s per control step, sent as a
+/// rate (θ/s per frame period); zero inside the dead band.
+pub fn pan_tilt_rates(theta_p: f64, theta_t: f64, frame_period_s: f64, p: &ControllerParams) -> (f64, f64) {
+    let db = p.dead_band_deg.to_radians();
+    let rate = |theta: f64| {
+        if theta.abs() > db {
+            theta / p.gain_divisor / frame_period_s
+        } else {
+            0.0
+        }
+    };
+    (rate(theta_p), rate(theta_t))
+}
+
+/// The controller's state across frames.
+pub struct Controller {
+    params: ControllerParams,
+    zoom_table: ZoomTable,
+    width: u32,
+    height: u32,
+    mode: Mode,
+    /// Base-frame direction of the last detection and its time.
+    last_seen: Option<(Vec3, f64)>,
+    last_zoom_check: f64,
+    zoom_state: u8,
+    last_rates: Option<(f64, f64)>,
+    started: bool,
+}
+
+impl Controller {
+    pub fn new(params: ControllerParams, zoom_table: ZoomTable, width: u32, height: u32) -> Result<Self, ControlError> {
+        params.validate()?;
+        Ok(Controller {
+            params,
+            zoom_table,
+            width,
+            height,
+            mode: Mode::Search,
+            last_seen: None,
+            last_zoom_check: f64::NEG_INFINITY,
+            zoom_state: 0,
+            last_rates: None,
+            started: false,
+        })
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    pub fn params(&self) -> &ControllerParams {
+        &self.params
+    }
+
+    fn view(&self, pose: &PtzPose) -> CameraView {
+        CameraView {
+            pan: pose.pan_rad,
+            tilt: pose.tilt_rad,
+            hfov: self.zoom_table.hfov(pose.zoom_state),
+            width: self.width as f64,
+            height: self.height as f64,
+        }
+    }
+
+    /// Where to run the detector on a frame taken at `pose`: one ROI around where the last
+    /// detection's direction falls now (so the ROI follows the camera's own motion), or every
+    /// sliding window while searching.
+    pub fn plan(&self, pose: &PtzPose) -> Vec<Roi> {
+        let p = &self.params;
+        if self.mode == Mode::Track {
+            if let Some((dir, _)) = self.last_seen {
+                if let Some((u, v, _)) = self.view(pose).project(dir) {
+                    if u.is_finite() && v.is_finite() {
+                        let u = u.clamp(0.0, self.width as f64);
+                        let v = v.clamp(0.0, self.height as f64);
+                        return vec![roi_around(u, v, self.width, self.height, p.roi_px)];
+                    }
+                }
+            }
+        }
+        sliding_windows(self.width, self.height, p.roi_px, p.window_overlap_px)
+    }
+
+    /// Commands to send first thing at start: a crashed process may have left the camera moving.
+    pub fn start(&mut self) -> Vec<PtzCommand> {
+        self.started = true;
+        self.zoom_state = 0;
+        self.last_rates = Some((0.0, 0.0));
+        vec![PtzCommand::Stop, PtzCommand::Zoom { state: 0 }]
+    }
+
+    /// Commands to send on exit: never leave a rate running.
+    pub fn stop(&mut self) -> Vec<PtzCommand> {
+        self.last_rates = Some((0.0, 0.0));
+        vec![PtzCommand::Stop]
+    }
+
+    /// Updates with a frame's outcome (detection in full-frame pixels, the frame's pose and time)
+    /// and returns the commands to send.
+    pub fn update(&mut self, t: f64, detection: Option<&Detection>, pose: &PtzPose, frame_period_s: f64) -> Vec<PtzCommand> {
+        let mut cmds = Vec::new();
+        if !self.started {
+            cmds.extend(self.start());
+        }
+        let p = self.params.clone();
+        let view = self.view(pose);
+        match detection {
+            Some(det) => {
+                let e = det.ellipse;
+                self.last_seen = Some((view.pixel_ray(e.u, e.v), t));
+                if self.mode == Mode::Search {
+                    // Reacquired: size checks restart from now so the zoom does not jump at once.
+                    self.last_zoom_check = t;
+                }
+                self.mode = Mode::Track;
+                let (tp, tt) = view.offset_angles(e.u, e.v);
+                let (mut pan_rate, tilt_rate) = pan_tilt_rates(tp, tt, frame_period_s, &p);
+                if pose.tilt_rad.abs() > p.pan_tilt_limit_deg.to_radians() {
+                    // Near the zenith a small image offset asks for a large pan: damp it.
+                    pan_rate *= pose.tilt_rad.cos() / p.pan_tilt_limit_deg.to_radians().cos();
+                }
+                if self.last_rates != Some((pan_rate, tilt_rate)) {
+                    cmds.push(if pan_rate == 0.0 && tilt_rate == 0.0 {
+                        PtzCommand::Stop
+                    } else {
+                        PtzCommand::PanTiltRate {
+                            pan_rad_s: pan_rate,
+                            tilt_rad_s: tilt_rate,
+                        }
+                    });
+                    self.last_rates = Some((pan_rate, tilt_rate));
+                }
+                if t - self.last_zoom_check >= p.zoom_interval_s {
+                    self.last_zoom_check = t;
+                    let step = zoom_step(e.diameter(), p.roi_px as f64, &p);
+                    let next = (self.zoom_state as i32 + step).clamp(0, self.zoom_table.max_state() as i32) as u8;
+                    let keeps_in_view = step <= 0 || {
+                        // The marker's offset grows by the ratio of tan(HFOV/2) when zooming in.
+                        let k = (self.zoom_table.hfov(self.zoom_state) / 2.0).tan() / (self.zoom_table.hfov(next) / 2.0).tan();
+                        let du = (e.u - self.width as f64 / 2.0).abs() * k + e.a * k;
+                        let dv = (e.v - self.height as f64 / 2.0).abs() * k + e.a * k;
+                        du < p.zoom_in_margin * self.width as f64 / 2.0 && dv < p.zoom_in_margin * self.height as f64 / 2.0
+                    };
+                    if next != self.zoom_state && keeps_in_view {
+                        self.zoom_state = next;
+                        cmds.push(PtzCommand::Zoom { state: next });
+                    }
+                }
+            }
+            None => {
+                let since = self.last_seen.map(|(_, ts)| t - ts).unwrap_or(f64::INFINITY);
+                if self.mode == Mode::Track && since > p.lost_after_s {
+                    self.mode = Mode::Search;
+                    self.last_zoom_check = t;
+                }
+                if self.mode == Mode::Search || since > p.lost_after_s {
+                    if self.last_rates != Some((0.0, 0.0)) {
+                        cmds.push(PtzCommand::Stop);
+                        self.last_rates = Some((0.0, 0.0));
+                    }
+                    if self.zoom_state > 0 && t - self.last_zoom_check >= p.search_zoom_out_interval_s {
+                        self.last_zoom_check = t;
+                        self.zoom_state -= 1;
+                        cmds.push(PtzCommand::Zoom {
+                            state: self.zoom_state,
+                        });
+                    }
+                } else if self.last_rates.is_some_and(|(a, b)| a != 0.0 || b != 0.0) {
+                    // A missed frame while tracking: do not keep turning on an old error.
+                    cmds.push(PtzCommand::Stop);
+                    self.last_rates = Some((0.0, 0.0));
+                }
+            }
+        }
+        cmds
+    }
+
+    /// The zoom state the controller last commanded.
+    pub fn zoom_state(&self) -> u8 {
+        self.zoom_state
+    }
+}
+
+/// Where the last detection was seen (for tests).
+impl Controller {
+    pub fn last_seen_direction(&self) -> Option<Vec3> {
+        self.last_seen.map(|(d, _)| d)
+    }
+}
+
+#[allow(dead_code)]
+fn _assert_geometry_used() -> f64 {
+    geometry::focal_px(1.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::Ellipse;
+
+    fn det(u: f64, v: f64, a: f64) -> Detection {
+        Detection {
+            ellipse: Ellipse { u, v, a, b: a * 0.8, phi: 0.0 },
+            score: 1.0,
+        }
+    }
+
+    fn pose(z: u8) -> PtzPose {
+        PtzPose {
+            pan_rad: 0.0,
+            tilt_rad: 0.3,
+            zoom_state: z,
+        }
+    }
+
+    fn ctl() -> Controller {
+        Controller::new(ControllerParams::default(), ZoomTable::paper(), 1920, 1080).unwrap()
+    }
+
+    #[test]
+    fn sliding_windows_cover_the_frame_with_overlap() {
+        let w = sliding_windows(1920, 1080, 448, 50);
+        assert_eq!(w.len(), 5 * 3);
+        assert_eq!(w.last().unwrap().x + 448, 1920);
+        assert_eq!(w.last().unwrap().y + 448, 1080);
+        // Neighbours overlap by at least 50 px.
+        assert_eq!(w[1].x - w[0].x, 398);
+        for px in (0..1920).step_by(37) {
+            for py in (0..1080).step_by(41) {
+                assert!(w.iter().any(|r| px >= r.x && px < r.x + r.w && py >= r.y && py < r.y + r.h));
+            }
+        }
+    }
+
+    #[test]
+    fn zoom_thresholds_are_a_quarter_and_seven_twelfths() {
+        let p = ControllerParams::default();
+        assert_eq!(zoom_step(111.9, 448.0, &p), 1);
+        assert_eq!(zoom_step(112.1, 448.0, &p), 0);
+        assert_eq!(zoom_step(261.3, 448.0, &p), 0);
+        assert_eq!(zoom_step(261.4, 448.0, &p), -1);
+    }
+
+    #[test]
+    fn dead_band_and_scale() {
+        let p = ControllerParams::default();
+        let (a, b) = pan_tilt_rates(0.9f64.to_radians(), -0.99f64.to_radians(), 0.08, &p);
+        assert_eq!((a, b), (0.0, 0.0));
+        let (a, b) = pan_tilt_rates(2f64.to_radians(), -4f64.to_radians(), 0.08, &p);
+        assert!((a - 2f64.to_radians() / 4.0 / 0.08).abs() < 1e-12);
+        assert!((b + 4f64.to_radians() / 4.0 / 0.08).abs() < 1e-12);
+    }
+
+    #[test]
+    fn zoom_changes_at_most_once_a_second() {
+        let mut c = ctl();
+        let mut zooms = Vec::new();
+        for k in 0..50 {
+            let t = k as f64 * 0.08;
+            let cmds = c.update(t, Some(&det(960.0, 540.0, 20.0)), &pose(c.zoom_state()), 0.08);
+            for cmd in cmds {
+                if let PtzCommand::Zoom { state } = cmd {
+                    if state > 0 {
+                        zooms.push((t, state));
+                    }
+                }
+            }
+        }
+        assert!(zooms.len() >= 3, "{zooms:?}");
+        for w in zooms.windows(2) {
+            assert!(w[1].0 - w[0].0 >= 1.0 - 1e-9, "{zooms:?}");
+            assert_eq!(w[1].1, w[0].1 + 1);
+        }
+    }
+
+    #[test]
+    fn no_zoom_in_when_marker_near_edge() {
+        let mut c = ctl();
+        c.update(0.0, Some(&det(960.0, 540.0, 20.0)), &pose(0), 0.08);
+        let cmds = c.update(1.5, Some(&det(1800.0, 540.0, 20.0)), &pose(0), 0.08);
+        assert!(!cmds.iter().any(|c| matches!(c, PtzCommand::Zoom { .. })), "{cmds:?}");
+    }
+
+    #[test]
+    fn loss_stops_and_searches_then_zooms_out() {
+        let mut c = ctl();
+        let mut t = 0.0;
+        for _ in 0..40 {
+            c.update(t, Some(&det(1200.0, 540.0, 20.0)), &pose(c.zoom_state()), 0.08);
+            t += 0.08;
+        }
+        assert_eq!(c.mode(), Mode::Track);
+        assert!(c.zoom_state() > 0);
+        assert_eq!(c.plan(&pose(c.zoom_state())).len(), 1);
+        let z0 = c.zoom_state();
+        let mut saw_stop = false;
+        for _ in 0..40 {
+            for cmd in c.update(t, None, &pose(c.zoom_state()), 0.08) {
+                saw_stop |= cmd == PtzCommand::Stop;
+            }
+            t += 0.08;
+        }
+        assert!(saw_stop);
+        assert_eq!(c.mode(), Mode::Search);
+        assert!(c.zoom_state() < z0);
+        assert_eq!(c.plan(&pose(c.zoom_state())).len(), 15);
+    }
+
+    #[test]
+    fn roi_follows_the_camera_motion() {
+        let mut c = ctl();
+        let p0 = pose(0);
+        c.update(0.0, Some(&det(960.0, 540.0, 30.0)), &p0, 0.08);
+        // The camera panned left by 5°: the marker now appears right of centre.
+        let p1 = PtzPose {
+            pan_rad: 5f64.to_radians(),
+            ..p0
+        };
+        let roi = c.plan(&p1)[0];
+        let cx = roi.x as f64 + roi.w as f64 / 2.0;
+        let f = crate::geometry::focal_px(54f64.to_radians(), 1920.0);
+        assert!(cx > 960.0 + 0.8 * f * 5f64.to_radians().tan(), "roi centre {cx}");
+    }
+}

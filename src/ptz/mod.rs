@@ -111,3 +111,104 @@ pub fn interpolate_pose(reports: &[PtzReport], t: f64) -> Option<crate::types::P
         zoom_state: r0.zoom_state,
     })
 }
+
+/// Recent position replies, for the pose at a frame's exposure time (DESIGN: never the pose read
+/// later). Keeps a few seconds; extrapolates from the last two replies for at most
+/// `max_extrapolation_s` past the newest one.
+#[derive(Debug, Clone)]
+pub struct PoseHistory {
+    reports: std::collections::VecDeque<PtzReport>,
+    keep_s: f64,
+    max_extrapolation_s: f64,
+}
+
+impl PoseHistory {
+    pub fn new(keep_s: f64, max_extrapolation_s: f64) -> Self {
+        PoseHistory {
+            reports: std::collections::VecDeque::new(),
+            keep_s,
+            max_extrapolation_s,
+        }
+    }
+
+    /// Adds a reply; replies older than the newest one are ignored.
+    pub fn push(&mut self, r: PtzReport) {
+        if self.reports.back().is_some_and(|last| r.t_s <= last.t_s) {
+            return;
+        }
+        self.reports.push_back(r);
+        while self.reports.front().is_some_and(|f| f.t_s < r.t_s - self.keep_s) {
+            self.reports.pop_front();
+        }
+    }
+
+    pub fn latest(&self) -> Option<&PtzReport> {
+        self.reports.back()
+    }
+
+    /// The pose at time `t`.
+    pub fn at(&self, t: f64) -> Option<crate::types::PtzPose> {
+        let n = self.reports.len();
+        let last = self.reports.back()?;
+        if t > last.t_s && n >= 2 {
+            let prev = &self.reports[n - 2];
+            let span = last.t_s - prev.t_s;
+            if span > 0.0 {
+                let dt = (t - last.t_s).min(self.max_extrapolation_s);
+                let k = dt / span;
+                return Some(crate::types::PtzPose {
+                    pan_rad: last.pan_rad + k * crate::geometry::wrap_pi(last.pan_rad - prev.pan_rad),
+                    tilt_rad: last.tilt_rad + k * (last.tilt_rad - prev.tilt_rad),
+                    zoom_state: last.zoom_state,
+                });
+            }
+        }
+        let (a, b) = self.reports.as_slices();
+        if b.is_empty() {
+            interpolate_pose(a, t)
+        } else {
+            let v: Vec<PtzReport> = self.reports.iter().copied().collect();
+            interpolate_pose(&v, t)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rep(t: f64, pan: f64) -> PtzReport {
+        PtzReport {
+            t_s: t,
+            pan_rad: pan,
+            tilt_rad: 0.5 * pan,
+            zoom_state: 1,
+        }
+    }
+
+    #[test]
+    fn pose_is_interpolated_and_briefly_extrapolated() {
+        let mut h = PoseHistory::new(2.0, 0.1);
+        h.push(rep(0.0, 0.0));
+        h.push(rep(0.1, 0.1));
+        h.push(rep(0.2, 0.3));
+        let p = h.at(0.15).unwrap();
+        assert!((p.pan_rad - 0.2).abs() < 1e-12 && (p.tilt_rad - 0.1).abs() < 1e-12);
+        let p = h.at(0.25).unwrap();
+        assert!((p.pan_rad - 0.4).abs() < 1e-12);
+        // Extrapolation is capped at 0.1 s past the newest reply.
+        let p = h.at(5.0).unwrap();
+        assert!((p.pan_rad - 0.5).abs() < 1e-12);
+        h.push(rep(0.1, 9.0));
+        assert_eq!(h.latest().unwrap().t_s, 0.2);
+    }
+
+    #[test]
+    fn zoom_table_matches_the_paper() {
+        let z = ZoomTable::paper();
+        assert_eq!(z.max_state(), 7);
+        assert!((z.hfov(0).to_degrees() - 54.0).abs() < 1e-12);
+        assert!((z.hfov(7).to_degrees() - 8.59).abs() < 1e-12);
+        assert!((z.hfov(200) - z.hfov(7)).abs() < 1e-15);
+    }
+}

@@ -1,3 +1,8 @@
-//! Simulator.
+//! The simulator: the product's digital twin (DESIGN.md "The simulator").
 
+pub mod out;
+pub mod plot;
 pub mod render;
+pub mod report;
+pub mod runner;
+pub mod scenario;

@@ -1,0 +1,269 @@
+//! From one frame's ellipse and PTZ pose to a 3D position (§III-F): HFOV smoothed while zooming,
+//! range from size (Eq. (4)), a range filter, azimuth/elevation smoothing, and the ray through the
+//! pan/tilt pose.
+
+use super::butterworth::{AngleLowPass, LowPass};
+use super::particle::{Observation, ParticleFilter, PfParams, SigmaRule};
+use super::range::range_from_size;
+use super::EstimateError;
+use crate::geometry::{self, CameraView, Vec3};
+use crate::ptz::ZoomTable;
+use crate::types::{Detection, PtzPose};
+use serde::{Deserialize, Serialize};
+
+/// Which filter smooths ρ.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RangeFilter {
+    /// ρ straight from Eq. (4).
+    None,
+    /// The paper's baseline: 1st-order Butterworth at 1 Hz on ρ.
+    Butterworth,
+    /// SIR particle filter with a fixed RBF σ (the paper's σ = 0.5 and 3.0 baselines).
+    ParticleFixed(f64),
+    /// The paper's adaptive particle filter, σ = max(λ|φ|, σmin) (Eq. (6)).
+    Apf,
+    /// Our eccentricity-aware variant: φ counts only as far as the ellipse is eccentric.
+    ApfEccentric,
+}
+
+impl RangeFilter {
+    pub fn label(&self) -> String {
+        match self {
+            RangeFilter::None => "no filter".into(),
+            RangeFilter::Butterworth => "BW 1 Hz".into(),
+            RangeFilter::ParticleFixed(s) => format!("PF σ={s:.1}"),
+            RangeFilter::Apf => "APF |φ|".into(),
+            RangeFilter::ApfEccentric => "APF |φ|·ecc".into(),
+        }
+    }
+}
+
+/// How the direction of the marker is formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DirectionModel {
+    /// The pinhole ray rotated by the pose (exact; the product's choice).
+    Rotation,
+    /// The paper's Eq. (7): ψ0 + θp, ε0 + θt (exact only near level).
+    Additive,
+}
+
+/// Parameters of the localiser, the paper's values by default.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocaliserParams {
+    pub marker_diameter_m: f64,
+    pub width_px: f64,
+    pub height_px: f64,
+    pub zoom_table: ZoomTable,
+    /// Rate the filters are designed for; they redesign for the actual interval between frames.
+    pub nominal_rate_hz: f64,
+    /// 3rd-order Butterworth at 0.6 Hz on HFOV (§III-F).
+    pub hfov_filter: (usize, f64),
+    /// 1st-order Butterworth at 2 Hz on azimuth and elevation (§III-F).
+    pub angle_filter: (usize, f64),
+    /// 1st-order Butterworth at 1 Hz on ρ (the baseline of Tables II–III).
+    pub range_butterworth: (usize, f64),
+    pub pf: PfParams,
+    /// λ of Eq. (6), m/rad.
+    pub lambda: f64,
+    /// σmin of Eq. (6), m.
+    pub sigma_min: f64,
+    pub direction: DirectionModel,
+    /// Pixel noise of the ellipse centre, for the angular part of the covariance.
+    pub centre_sigma_px: f64,
+    /// Noise of the semi-major axis, for ρ's variance where the filter gives none.
+    pub size_sigma_px: f64,
+    /// After this long without a measurement the filters start afresh.
+    pub reset_after_s: f64,
+}
+
+impl LocaliserParams {
+    pub fn paper(width_px: f64, height_px: f64, rate_hz: f64) -> Self {
+        LocaliserParams {
+            marker_diameter_m: 0.30,
+            width_px,
+            height_px,
+            zoom_table: ZoomTable::paper(),
+            nominal_rate_hz: rate_hz,
+            hfov_filter: (3, 0.6),
+            angle_filter: (1, 2.0),
+            range_butterworth: (1, 1.0),
+            pf: PfParams::default(),
+            lambda: 15.0,
+            sigma_min: 0.5,
+            direction: DirectionModel::Rotation,
+            centre_sigma_px: 1.0,
+            size_sigma_px: 1.0,
+            reset_after_s: 2.0,
+        }
+    }
+}
+
+/// One position estimate (DESIGN: the shared output schema's numbers).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Estimate {
+    pub t_s: f64,
+    /// Position of the ring centre in the camera base frame.
+    pub position_m: Vec3,
+    /// Covariance of the position, m², camera base frame.
+    pub covariance_m2: [[f64; 3]; 3],
+    /// Filtered range.
+    pub rho_m: f64,
+    /// Range from this frame's size alone.
+    pub rho_measured_m: f64,
+    pub rho_var_m2: f64,
+    pub azimuth_rad: f64,
+    pub elevation_rad: f64,
+    pub hfov_rad: f64,
+    pub zoom_state: u8,
+    pub score: f64,
+}
+
+enum Filter {
+    None,
+    Butterworth(LowPass),
+    Particle(ParticleFilter),
+}
+
+/// The estimator of one processing chain.
+pub struct Localiser {
+    p: LocaliserParams,
+    kind: RangeFilter,
+    hfov_lp: LowPass,
+    az_lp: AngleLowPass,
+    el_lp: AngleLowPass,
+    filter: Filter,
+    seed: u64,
+    last_t: Option<f64>,
+    last_measurement_t: Option<f64>,
+    hfov: Option<f64>,
+}
+
+impl Localiser {
+    pub fn new(p: LocaliserParams, kind: RangeFilter, seed: u64) -> Result<Self, EstimateError> {
+        let rate = p.nominal_rate_hz;
+        Ok(Localiser {
+            hfov_lp: LowPass::new(p.hfov_filter.0, p.hfov_filter.1, rate)?,
+            az_lp: AngleLowPass::new(p.angle_filter.0, p.angle_filter.1, rate)?,
+            el_lp: AngleLowPass::new(p.angle_filter.0, p.angle_filter.1, rate)?,
+            filter: Self::make_filter(&p, kind, seed)?,
+            p,
+            kind,
+            seed,
+            last_t: None,
+            last_measurement_t: None,
+            hfov: None,
+        })
+    }
+
+    fn make_filter(p: &LocaliserParams, kind: RangeFilter, seed: u64) -> Result<Filter, EstimateError> {
+        let pf = |rule| Filter::Particle(ParticleFilter::new(p.pf.clone(), rule, seed));
+        Ok(match kind {
+            RangeFilter::None => Filter::None,
+            RangeFilter::Butterworth => Filter::Butterworth(LowPass::new(
+                p.range_butterworth.0,
+                p.range_butterworth.1,
+                p.nominal_rate_hz,
+            )?),
+            RangeFilter::ParticleFixed(s) => pf(SigmaRule::Fixed(s)),
+            RangeFilter::Apf => pf(SigmaRule::Phi {
+                lambda: p.lambda,
+                sigma_min: p.sigma_min,
+            }),
+            RangeFilter::ApfEccentric => pf(SigmaRule::PhiEccentric {
+                lambda: p.lambda,
+                sigma_min: p.sigma_min,
+            }),
+        })
+    }
+
+    pub fn kind(&self) -> RangeFilter {
+        self.kind
+    }
+
+    fn reset(&mut self) -> Result<(), EstimateError> {
+        self.az_lp.reset();
+        self.el_lp.reset();
+        self.filter = Self::make_filter(&self.p, self.kind, self.seed)?;
+        Ok(())
+    }
+
+    /// Feeds one processed frame: its exposure time, its pose, and the detection (full-frame px)
+    /// if there was one. Returns an estimate when there was a measurement.
+    pub fn update(&mut self, t: f64, pose: &PtzPose, det: Option<&Detection>) -> Option<Estimate> {
+        let dt = self.last_t.map(|t0| t - t0).unwrap_or(1.0 / self.p.nominal_rate_hz);
+        self.last_t = Some(t);
+        // HFOV runs every frame, so a zoom change is smoothed whether or not the marker was seen.
+        let hfov = self.hfov_lp.step(self.p.zoom_table.hfov(pose.zoom_state), dt);
+        self.hfov = Some(hfov);
+        let det = det?;
+        if self
+            .last_measurement_t
+            .is_some_and(|tm| t - tm > self.p.reset_after_s)
+        {
+            // Constructing the filters again cannot fail: the same parameters succeeded before.
+            self.reset().ok()?;
+        }
+        let dt_meas = self
+            .last_measurement_t
+            .map(|tm| t - tm)
+            .unwrap_or(1.0 / self.p.nominal_rate_hz);
+        self.last_measurement_t = Some(t);
+        let e = det.ellipse;
+        let view = CameraView {
+            pan: pose.pan_rad,
+            tilt: pose.tilt_rad,
+            hfov,
+            width: self.p.width_px,
+            height: self.p.height_px,
+        };
+        let (az_raw, el_raw) = match self.p.direction {
+            DirectionModel::Rotation => geometry::direction_to_az_el(view.pixel_ray(e.u, e.v)),
+            DirectionModel::Additive => geometry::additive_az_el(&view, e.u, e.v),
+        };
+        let az = geometry::wrap_pi(self.az_lp.step(az_raw, dt_meas));
+        let el = self.el_lp.step(el_raw, dt_meas);
+        let rho_meas = range_from_size(self.p.marker_diameter_m, self.p.width_px, e.diameter(), hfov);
+        let size_var = (rho_meas * self.p.size_sigma_px / e.a.max(1.0)).powi(2);
+        let (rho, rho_var) = match &mut self.filter {
+            Filter::None => (rho_meas, size_var),
+            Filter::Butterworth(lp) => (lp.step(rho_meas, dt_meas), size_var),
+            Filter::Particle(pf) => {
+                let obs = Observation {
+                    rho: rho_meas,
+                    phi: e.phi,
+                    axis_ratio: if e.a > 0.0 { e.b / e.a } else { 1.0 },
+                    elevation_rad: el,
+                };
+                let r = pf.step(&obs, dt_meas);
+                (r, pf.variance().unwrap_or(size_var))
+            }
+        };
+        let d = geometry::az_el_to_direction(az, el);
+        let position_m = geometry::scale(d, rho);
+        // ρ's variance along the ray, the centre's pixel noise across it (DESIGN: covariance).
+        let ang_var = (self.p.centre_sigma_px / view.focal()).powi(2) * rho * rho;
+        let mut cov = [[0.0; 3]; 3];
+        for (i, row) in cov.iter_mut().enumerate() {
+            for (j, c) in row.iter_mut().enumerate() {
+                let dd = d[i] * d[j];
+                let id = if i == j { 1.0 } else { 0.0 };
+                *c = rho_var * dd + ang_var * (id - dd);
+            }
+        }
+        Some(Estimate {
+            t_s: t,
+            position_m,
+            covariance_m2: cov,
+            rho_m: rho,
+            rho_measured_m: rho_meas,
+            rho_var_m2: rho_var,
+            azimuth_rad: az,
+            elevation_rad: el,
+            hfov_rad: hfov,
+            zoom_state: pose.zoom_state,
+            score: det.score,
+        })
+    }
+}

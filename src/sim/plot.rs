@@ -1,0 +1,238 @@
+//! PNG plots of a run (plotters, bitmap backend): estimated vs. true path, range over time, and
+//! 3D error over time per chain.
+
+use super::out::OutError;
+use super::runner::SimRun;
+use crate::geometry;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+const W: u32 = 1400;
+const H: u32 = 800;
+
+static FONT: Once = Once::new();
+
+/// plotters' ab_glyph text needs a font registered once; the DejaVu crate embeds one, so no
+/// system font library is needed (they are absent from an aarch64 sysroot).
+fn register_font() {
+    FONT.call_once(|| {
+        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    });
+}
+
+fn plot_err(path: &Path) -> impl Fn(String) -> OutError + '_ {
+    move |problem| OutError::Plot {
+        path: path.to_path_buf(),
+        problem,
+    }
+}
+
+fn save(path: &Path, buf: Vec<u8>) -> Result<(), OutError> {
+    let img = image::RgbImage::from_raw(W, H, buf).ok_or_else(|| plot_err(path)("buffer size".into()))?;
+    img.save(path).map_err(|e| plot_err(path)(e.to_string()))
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 114, 178),
+    RGBColor(120, 120, 120),
+    RGBColor(200, 40, 40),
+];
+
+fn bounds(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(0.1);
+    (lo - pad, hi + pad)
+}
+
+/// Draws the plots into `dir`; returns the files written.
+pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
+    register_font();
+    let out_chain = run
+        .rows
+        .iter()
+        .position(|r| *r == run.options.output_filter.label())
+        .unwrap_or(0);
+    let mut written = Vec::new();
+
+    // 1. Path: top view (x, y) and front view (y, z), truth against the output chain.
+    let p = dir.join("path.png");
+    {
+        let mut buf = vec![255u8; (W * H * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| plot_err(&p)(e.to_string()))?;
+            let panels = root.split_evenly((1, 2));
+            let views: [(usize, usize, &str, &str); 2] = [(0, 1, "x (m)", "y (m)"), (1, 2, "y (m)", "z (m)")];
+            for (area, (ia, ib, la, lb)) in panels.iter().zip(views) {
+                let truth: Vec<(f64, f64)> = run.frames.iter().map(|f| (f.truth_m[ia], f.truth_m[ib])).collect();
+                let est: Vec<(f64, f64)> = run
+                    .frames
+                    .iter()
+                    .filter_map(|f| f.estimates[out_chain].as_ref())
+                    .map(|e| (e.position_m[ia], e.position_m[ib]))
+                    .collect();
+                let xr = bounds(truth.iter().chain(est.iter()).map(|q| q.0));
+                let yr = bounds(truth.iter().chain(est.iter()).map(|q| q.1));
+                let mut chart = ChartBuilder::on(area)
+                    .caption(format!("{}: {} vs {}", run.scenario, lb, la), ("sans-serif", 22))
+                    .margin(15)
+                    .x_label_area_size(40)
+                    .y_label_area_size(55)
+                    .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+                    .map_err(|e| plot_err(&p)(e.to_string()))?;
+                chart
+                    .configure_mesh()
+                    .x_desc(la)
+                    .y_desc(lb)
+                    .draw()
+                    .map_err(|e| plot_err(&p)(e.to_string()))?;
+                chart
+                    .draw_series(LineSeries::new(truth, BLACK.stroke_width(2)))
+                    .map_err(|e| plot_err(&p)(e.to_string()))?
+                    .label("truth")
+                    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+                chart
+                    .draw_series(est.iter().map(|&q| Circle::new(q, 2, PALETTE[5].filled())))
+                    .map_err(|e| plot_err(&p)(e.to_string()))?
+                    .label(run.rows[out_chain].clone())
+                    .legend(|(x, y)| Circle::new((x + 10, y), 3, PALETTE[5].filled()));
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 16))
+                    .draw()
+                    .map_err(|e| plot_err(&p)(e.to_string()))?;
+            }
+            root.present().map_err(|e| plot_err(&p)(e.to_string()))?;
+        }
+        save(&p, buf)?;
+        written.push(p);
+    }
+
+    // 2. Range over time (the paper's Fig. 8): truth, raw size-based ρ and the filters.
+    let p = dir.join("range.png");
+    {
+        let mut buf = vec![255u8; (W * H * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| plot_err(&p)(e.to_string()))?;
+            let t_end = run.frames.last().map(|f| f.t_s).unwrap_or(1.0).max(0.1);
+            let truth: Vec<(f64, f64)> = run.frames.iter().map(|f| (f.t_s, geometry::norm(f.truth_m))).collect();
+            let yr = bounds(truth.iter().map(|q| q.1));
+            let yr = (yr.0 - 0.3 * (yr.1 - yr.0), yr.1 + 0.3 * (yr.1 - yr.0));
+            let mut chart = ChartBuilder::on(&root)
+                .caption(format!("{}: range ρ over time", run.scenario), ("sans-serif", 24))
+                .margin(15)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..t_end, yr.0..yr.1)
+                .map_err(|e| plot_err(&p)(e.to_string()))?;
+            chart
+                .configure_mesh()
+                .x_desc("t (s)")
+                .y_desc("ρ (m)")
+                .draw()
+                .map_err(|e| plot_err(&p)(e.to_string()))?;
+            chart
+                .draw_series(LineSeries::new(truth, BLACK.stroke_width(2)))
+                .map_err(|e| plot_err(&p)(e.to_string()))?
+                .label("truth")
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+            for (i, name) in run.rows.iter().enumerate() {
+                let pts: Vec<(f64, f64)> = run
+                    .frames
+                    .iter()
+                    .filter_map(|f| f.estimates[i].as_ref().map(|e| (f.t_s, e.rho_m.clamp(yr.0, yr.1))))
+                    .collect();
+                let c = PALETTE[i % PALETTE.len()];
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(1)))
+                    .map_err(|e| plot_err(&p)(e.to_string()))?
+                    .label(name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 16))
+                .draw()
+                .map_err(|e| plot_err(&p)(e.to_string()))?;
+            root.present().map_err(|e| plot_err(&p)(e.to_string()))?;
+        }
+        save(&p, buf)?;
+        written.push(p);
+    }
+
+    // 3. 3D error over time per chain.
+    let p = dir.join("error.png");
+    {
+        let mut buf = vec![255u8; (W * H * 3) as usize];
+        {
+            let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+            root.fill(&WHITE).map_err(|e| plot_err(&p)(e.to_string()))?;
+            let t_end = run.frames.last().map(|f| f.t_s).unwrap_or(1.0).max(0.1);
+            let series: Vec<Vec<(f64, f64)>> = (0..run.rows.len())
+                .map(|i| {
+                    run.frames
+                        .iter()
+                        .filter_map(|f| {
+                            f.estimates[i]
+                                .as_ref()
+                                .map(|e| (f.t_s, geometry::norm(geometry::sub(e.position_m, f.truth_m))))
+                        })
+                        .collect()
+                })
+                .collect();
+            // Outliers of a struggling chain would flatten the others: cap the axis at 3 m.
+            let ymax = bounds(series.iter().flatten().map(|q| q.1)).1.min(3.0);
+            let mut chart = ChartBuilder::on(&root)
+                .caption(format!("{}: 3D error over time", run.scenario), ("sans-serif", 24))
+                .margin(15)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0.0..t_end, 0.0..ymax)
+                .map_err(|e| plot_err(&p)(e.to_string()))?;
+            chart
+                .configure_mesh()
+                .x_desc("t (s)")
+                .y_desc("|error| (m)")
+                .draw()
+                .map_err(|e| plot_err(&p)(e.to_string()))?;
+            for (i, (name, pts)) in run.rows.iter().zip(series).enumerate() {
+                let c = PALETTE[i % PALETTE.len()];
+                let pts: Vec<(f64, f64)> = pts.into_iter().map(|(t, e)| (t, e.min(ymax))).collect();
+                chart
+                    .draw_series(LineSeries::new(pts, c.stroke_width(1)))
+                    .map_err(|e| plot_err(&p)(e.to_string()))?
+                    .label(name.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 16))
+                .draw()
+                .map_err(|e| plot_err(&p)(e.to_string()))?;
+            root.present().map_err(|e| plot_err(&p)(e.to_string()))?;
+        }
+        save(&p, buf)?;
+        written.push(p);
+    }
+    Ok(written)
+}

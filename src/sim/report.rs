@@ -1,0 +1,281 @@
+//! The accuracy report of a simulator run (the paper's Tables II and III on our simulator).
+//! Only this evaluation reads the truth.
+
+use super::runner::{FrameRecord, SimRun};
+use crate::control::Mode;
+use crate::geometry;
+use serde::Serialize;
+
+/// Errors of one processing chain against the truth.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct RowReport {
+    pub name: String,
+    pub estimates: usize,
+    pub rho_median_m: Option<f64>,
+    pub rho_rmse_m: Option<f64>,
+    pub err3d_median_m: Option<f64>,
+    pub err3d_rmse_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DetectionReport {
+    pub detector: String,
+    /// Processed frames in which the ring's centre was inside the frame.
+    pub frames_in_view: usize,
+    /// Of those, frames with a detection whose centre lies within max(10 px, a) of the truth.
+    pub frames_detected: usize,
+    pub rate: Option<f64>,
+    /// Detections anywhere else (clutter taken for the ring).
+    pub false_detections: usize,
+    /// Median |a − a_true| over correct detections, pixels.
+    pub size_error_median_px: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct LockReport {
+    pub losses: usize,
+    pub reacquisitions_s: Vec<f64>,
+    pub reacquisition_mean_s: Option<f64>,
+    pub time_tracking_fraction: f64,
+}
+
+/// Wall-clock figures of this machine; not part of the deterministic result.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TimingReport {
+    pub pipeline_ms_mean: f64,
+    pub pipeline_ms_p95: f64,
+    pub pipeline_ms_max: f64,
+    /// Mean pipeline time as a fraction of the frame period.
+    pub pipeline_fraction_of_period: f64,
+    pub render_ms_mean: f64,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Report {
+    pub scenario: String,
+    pub seed: u64,
+    pub fps: f64,
+    pub detector: String,
+    pub output_filter: String,
+    pub frames_delivered: usize,
+    pub frames_processed: usize,
+    pub simulated_s: f64,
+    pub detection: DetectionReport,
+    pub shadow_detection: Option<DetectionReport>,
+    pub lock: LockReport,
+    pub rows: Vec<RowReport>,
+    pub timing: TimingReport,
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+}
+
+fn rmse(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt())
+}
+
+fn detection_report(name: &str, frames: &[FrameRecord], size: (f64, f64), pick: impl Fn(&FrameRecord) -> Option<crate::types::Detection>) -> DetectionReport {
+    let mut in_view = 0;
+    let mut hit = 0;
+    let mut false_det = 0;
+    let mut size_err = Vec::new();
+    for f in frames.iter().filter(|f| f.processed) {
+        let det = pick(f);
+        let truth = f
+            .truth_px
+            .filter(|(u, v, _)| (0.0..size.0).contains(u) && (0.0..size.1).contains(v));
+        match (truth, det) {
+            (Some((u, v, d)), Some(det)) => {
+                in_view += 1;
+                let err = ((det.ellipse.u - u).powi(2) + (det.ellipse.v - v).powi(2)).sqrt();
+                if err <= (d / 2.0).max(10.0) {
+                    hit += 1;
+                    size_err.push((det.ellipse.a - d / 2.0).abs());
+                } else {
+                    false_det += 1;
+                }
+            }
+            (Some(_), None) => in_view += 1,
+            (None, Some(_)) => false_det += 1,
+            (None, None) => {}
+        }
+    }
+    DetectionReport {
+        detector: name.to_string(),
+        frames_in_view: in_view,
+        frames_detected: hit,
+        rate: (in_view > 0).then(|| hit as f64 / in_view as f64),
+        false_detections: false_det,
+        size_error_median_px: median(&mut size_err),
+    }
+}
+
+impl Report {
+    pub fn from_run(run: &SimRun) -> Report {
+        let o = &run.options;
+        let frames = &run.frames;
+        let processed: Vec<&FrameRecord> = frames.iter().filter(|f| f.processed).collect();
+        let rows = run
+            .rows
+            .iter()
+            .enumerate()
+            .map(|(i, name)| {
+                let mut rho = Vec::new();
+                let mut e3 = Vec::new();
+                for f in &processed {
+                    if let Some(e) = &f.estimates[i] {
+                        rho.push(e.rho_m - geometry::norm(f.truth_m));
+                        e3.push(geometry::norm(geometry::sub(e.position_m, f.truth_m)));
+                    }
+                }
+                let rmse_rho = rmse(&rho);
+                let rmse3 = rmse(&e3);
+                let mut abs_rho: Vec<f64> = rho.iter().map(|x| x.abs()).collect();
+                RowReport {
+                    name: name.clone(),
+                    estimates: rho.len(),
+                    rho_median_m: median(&mut abs_rho),
+                    rho_rmse_m: rmse_rho,
+                    err3d_median_m: median(&mut e3),
+                    err3d_rmse_m: rmse3,
+                }
+            })
+            .collect();
+        let mut losses = 0;
+        let mut reacq = Vec::new();
+        let mut lost_at: Option<f64> = None;
+        let mut prev = Mode::Search;
+        let mut tracking = 0;
+        for f in &processed {
+            if f.mode == Mode::Track {
+                tracking += 1;
+            }
+            match (prev, f.mode) {
+                (Mode::Track, Mode::Search) => {
+                    losses += 1;
+                    lost_at = Some(f.t_s);
+                }
+                (Mode::Search, Mode::Track) => {
+                    if let Some(t) = lost_at.take() {
+                        reacq.push(f.t_s - t);
+                    }
+                }
+                _ => {}
+            }
+            prev = f.mode;
+        }
+        let mut pipe: Vec<f64> = processed.iter().map(|f| f.pipeline_wall_s * 1e3).collect();
+        let render: Vec<f64> = processed.iter().map(|f| f.render_wall_s * 1e3).collect();
+        let mean = |v: &[f64]| if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 };
+        let pipe_mean = mean(&pipe);
+        pipe.sort_by(f64::total_cmp);
+        let p95 = pipe.get((pipe.len() as f64 * 0.95) as usize).or(pipe.last()).copied().unwrap_or(0.0);
+        let detector = o.detector.name().to_string();
+        let size = (o.width as f64, o.height as f64);
+        Report {
+            scenario: run.scenario.clone(),
+            seed: o.seed,
+            fps: o.fps,
+            detector: detector.clone(),
+            output_filter: o.output_filter.label(),
+            frames_delivered: frames.len(),
+            frames_processed: processed.len(),
+            simulated_s: frames.len() as f64 / o.fps,
+            detection: detection_report(&detector, frames, size, |f| f.detection),
+            shadow_detection: processed
+                .iter()
+                .any(|f| f.shadow_detection.is_some())
+                .then(|| detection_report("traditional", frames, size, |f| f.shadow_detection)),
+            lock: LockReport {
+                losses,
+                reacquisition_mean_s: (!reacq.is_empty()).then(|| mean(&reacq)),
+                reacquisitions_s: reacq,
+                time_tracking_fraction: if processed.is_empty() { 0.0 } else { tracking as f64 / processed.len() as f64 },
+            },
+            rows,
+            timing: TimingReport {
+                pipeline_ms_mean: pipe_mean,
+                pipeline_ms_p95: p95,
+                pipeline_ms_max: pipe.last().copied().unwrap_or(0.0),
+                pipeline_fraction_of_period: pipe_mean / 1e3 * o.fps,
+                render_ms_mean: mean(&render),
+            },
+        }
+    }
+
+    /// The report as a human reads it.
+    pub fn to_text(&self) -> String {
+        use std::fmt::Write;
+        let mut s = String::new();
+        let f = |x: Option<f64>| x.map(|v| format!("{v:8.3}")).unwrap_or_else(|| "       —".into());
+        let _ = writeln!(
+            s,
+            "ptzloc sim — scenario {} · seed {} · {:.1} fps · {:.1} s simulated · detector {}",
+            self.scenario, self.seed, self.fps, self.simulated_s, self.detector
+        );
+        let _ = writeln!(s);
+        let _ = writeln!(s, "{:<26} {:>8} {:>8} {:>8} {:>8} {:>6}", "chain", "ρ med m", "ρ RMSE", "3D med", "3D RMSE", "n");
+        let _ = writeln!(s, "{}", "-".repeat(70));
+        for r in &self.rows {
+            let _ = writeln!(
+                s,
+                "{:<26} {} {} {} {} {:>6}",
+                r.name,
+                f(r.rho_median_m),
+                f(r.rho_rmse_m),
+                f(r.err3d_median_m),
+                f(r.err3d_rmse_m),
+                r.estimates
+            );
+        }
+        let _ = writeln!(s);
+        let d = &self.detection;
+        let pct = |x: Option<f64>| x.map(|v| format!("{:.1} %", 100.0 * v)).unwrap_or_else(|| "—".into());
+        let _ = writeln!(
+            s,
+            "detection ({}): {} of {} frames with the ring in view ({}), {} false, median |a| error {} px",
+            d.detector,
+            d.frames_detected,
+            d.frames_in_view,
+            pct(d.rate),
+            d.false_detections,
+            d.size_error_median_px.map(|v| format!("{v:.2}")).unwrap_or_else(|| "—".into())
+        );
+        if let Some(d) = &self.shadow_detection {
+            let _ = writeln!(
+                s,
+                "shadow detection ({}): {} of {} ({}), {} false",
+                d.detector,
+                d.frames_detected,
+                d.frames_in_view,
+                pct(d.rate),
+                d.false_detections
+            );
+        }
+        let _ = writeln!(s, "frames: {} processed of {} delivered", self.frames_processed, self.frames_delivered);
+        let _ = writeln!(
+            s,
+            "lock: lost {} time(s), reacquired in {} (mean), tracking {:.1} % of processed frames",
+            self.lock.losses,
+            self.lock.reacquisition_mean_s.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "—".into()),
+            100.0 * self.lock.time_tracking_fraction
+        );
+        let t = &self.timing;
+        let _ = writeln!(
+            s,
+            "pipeline (wall clock, this machine): {:.2} ms/frame mean, {:.2} p95, {:.2} max = {:.1} % of the frame period; rendering {:.1} ms/frame",
+            t.pipeline_ms_mean,
+            t.pipeline_ms_p95,
+            t.pipeline_ms_max,
+            100.0 * t.pipeline_fraction_of_period,
+            t.render_ms_mean
+        );
+        s
+    }
+}

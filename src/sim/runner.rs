@@ -1,0 +1,366 @@
+//! The closed loop on the simulator: render → detect → control → estimate, on virtual time.
+//!
+//! Time model: frames are exposed at k/fps and reach the pipeline `video_latency_s` later. The
+//! pipeline takes one frame at a time and always the newest: a frame that arrives while the
+//! pipeline is busy waits in a one-frame slot and is dropped when a newer one arrives. Processing
+//! time is modelled (a cost per detector window plus a fixed part), so a run is deterministic for
+//! its seed on every machine; the wall-clock cost is measured beside it and kept out of it.
+
+use super::render::{Renderer, RobotPose, SceneConfig};
+use super::scenario::Scenario;
+use crate::clock::{Clock, ManualClock};
+use crate::control::{Controller, ControllerParams, Mode};
+use crate::detect::traditional::{TraditionalDetector, TraditionalParams};
+use crate::detect::Detector;
+use crate::estimate::localiser::{DirectionModel, Estimate, Localiser, LocaliserParams, RangeFilter};
+use crate::geometry::{self, CameraView, Vec3};
+use crate::ptz::virtual_ptz::{VirtualPtz, VirtualPtzParams};
+use crate::ptz::{PoseHistory, PtzCamera, ZoomTable};
+use crate::types::{Detection, PtzPose, RgbImage, Roi};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Errors of a simulator run.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Scenario(#[from] super::scenario::ScenarioError),
+    #[error("invalid simulator option {name} = {value}: {allowed}")]
+    Option {
+        name: &'static str,
+        value: String,
+        allowed: &'static str,
+    },
+    #[error(transparent)]
+    Control(#[from] crate::control::ControlError),
+    #[error(transparent)]
+    Estimate(#[from] crate::estimate::EstimateError),
+    #[error(transparent)]
+    Detect(#[from] crate::detect::DetectError),
+}
+
+/// Which detector drives the loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DetectorChoice {
+    Traditional,
+}
+
+impl DetectorChoice {
+    pub fn name(&self) -> &'static str {
+        match self {
+            DetectorChoice::Traditional => "traditional",
+        }
+    }
+}
+
+/// Options of one run.
+#[derive(Debug, Clone)]
+pub struct SimOptions {
+    pub fps: f64,
+    pub seed: u64,
+    /// Frames delivered by the camera; `None` = the whole trajectory.
+    pub frames: Option<u64>,
+    pub detector: DetectorChoice,
+    /// The filter that feeds outputs (all rows are computed regardless).
+    pub output_filter: RangeFilter,
+    pub width: u32,
+    pub height: u32,
+    pub video_latency_s: f64,
+    /// Interval at which the PTZ worker asks for the position.
+    pub poll_interval_s: f64,
+    /// Modelled processing time per detector window, and per frame besides.
+    pub cost_per_window_s: f64,
+    pub cost_per_frame_s: f64,
+    pub ptz: VirtualPtzParams,
+    pub controller: ControllerParams,
+    pub traditional: TraditionalParams,
+    /// Keep the rendered frames (for `--save-frames`); costs memory.
+    pub keep_frames: bool,
+}
+
+impl Default for SimOptions {
+    fn default() -> Self {
+        SimOptions {
+            fps: 12.5,
+            seed: 1,
+            frames: None,
+            detector: DetectorChoice::Traditional,
+            output_filter: RangeFilter::ApfEccentric,
+            width: 1920,
+            height: 1080,
+            video_latency_s: 0.06,
+            poll_interval_s: 0.04,
+            cost_per_window_s: 0.006,
+            cost_per_frame_s: 0.003,
+            ptz: VirtualPtzParams::default(),
+            controller: ControllerParams::default(),
+            traditional: TraditionalParams::default(),
+            keep_frames: false,
+        }
+    }
+}
+
+/// The processing chains every run computes on the same detections.
+pub fn report_rows() -> Vec<(&'static str, RangeFilter, DirectionModel)> {
+    vec![
+        ("no filter", RangeFilter::None, DirectionModel::Rotation),
+        ("BW 1 Hz", RangeFilter::Butterworth, DirectionModel::Rotation),
+        ("PF σ=0.5", RangeFilter::ParticleFixed(0.5), DirectionModel::Rotation),
+        ("PF σ=3.0", RangeFilter::ParticleFixed(3.0), DirectionModel::Rotation),
+        ("APF |φ|", RangeFilter::Apf, DirectionModel::Rotation),
+        ("APF |φ|·ecc", RangeFilter::ApfEccentric, DirectionModel::Rotation),
+        ("APF |φ|, Eq. (7) angles", RangeFilter::Apf, DirectionModel::Additive),
+    ]
+}
+
+/// What happened to one delivered frame.
+#[derive(Debug, Clone)]
+pub struct FrameRecord {
+    pub index: u64,
+    pub t_s: f64,
+    pub processed: bool,
+    pub mode: Mode,
+    /// The pose the pipeline used (interpolated from replies) and the true one.
+    pub pose: Option<PtzPose>,
+    pub true_pan_rad: f64,
+    pub true_tilt_rad: f64,
+    pub true_hfov_rad: f64,
+    pub truth_m: Vec3,
+    /// The ring's true projected centre and diameter, when in front of the camera.
+    pub truth_px: Option<(f64, f64, f64)>,
+    pub windows: usize,
+    pub detection: Option<Detection>,
+    pub shadow_detection: Option<Detection>,
+    /// One entry per report row, then the "traditional + BW" chain last.
+    pub estimates: Vec<Option<Estimate>>,
+    pub pipeline_wall_s: f64,
+    pub render_wall_s: f64,
+}
+
+/// A finished run: every frame's record, plus the names of the chains.
+pub struct SimRun {
+    pub scenario: String,
+    pub options: SimOptions,
+    pub rows: Vec<String>,
+    pub frames: Vec<FrameRecord>,
+    pub saved_frames: Vec<(u64, RgbImage)>,
+}
+
+fn make_detector(choice: DetectorChoice, o: &SimOptions) -> Result<Box<dyn Detector>, SimError> {
+    Ok(match choice {
+        DetectorChoice::Traditional => Box::new(TraditionalDetector::new(o.traditional.clone())?),
+    })
+}
+
+/// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
+pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) -> Option<Detection> {
+    let mut best: Option<Detection> = None;
+    for roi in rois {
+        let crop = roi.crop(image);
+        if let Some(d) = det.detect(&crop) {
+            let d = Detection {
+                ellipse: d.ellipse.translated(roi.x as f64, roi.y as f64),
+                score: d.score,
+            };
+            if best.is_none_or(|b| d.score > b.score) {
+                best = Some(d);
+            }
+        }
+    }
+    best
+}
+
+fn robot_pose(s: &Scenario, t: f64) -> RobotPose {
+    let [roll, pitch, yaw] = s.trajectory.attitude(t);
+    RobotPose {
+        position: s.trajectory.position(t),
+        roll,
+        pitch,
+        yaw,
+    }
+}
+
+/// Runs a scenario; `progress(done, total)` is called after each frame.
+pub fn run(scenario: &Scenario, o: &SimOptions, mut progress: impl FnMut(u64, u64)) -> Result<SimRun, SimError> {
+    if !(o.fps.is_finite() && o.fps > 0.0 && o.fps <= 120.0) {
+        return Err(SimError::Option {
+            name: "fps",
+            value: o.fps.to_string(),
+            allowed: "above 0 and at most 120 frames per second",
+        });
+    }
+    let period = 1.0 / o.fps;
+    let total = o
+        .frames
+        .unwrap_or(((scenario.trajectory.duration_s()) * o.fps).floor() as u64);
+    if total == 0 {
+        return Err(SimError::Option {
+            name: "frames",
+            value: "0".into(),
+            allowed: "at least 1 frame",
+        });
+    }
+    let t0 = scenario.trajectory.start_s();
+    let clock = ManualClock::new(0.0);
+    // The installer aims the camera at the take-off point, zoomed out; a few degrees off.
+    let start = scenario.trajectory.position(t0);
+    let (az0, el0) = geometry::direction_to_az_el(start);
+    let mut ptz_params = o.ptz.clone();
+    ptz_params.initial_pan_rad = az0 + 3f64.to_radians();
+    ptz_params.initial_tilt_rad = el0 - 2f64.to_radians();
+    let zoom_table: ZoomTable = ptz_params.zoom_table.clone();
+    let head = VirtualPtz::new(ptz_params, Arc::new(clock.clone()));
+    let mut camera: Box<dyn PtzCamera> = Box::new(head.clone());
+    let mut controller = Controller::new(o.controller.clone(), zoom_table.clone(), o.width, o.height)?;
+    let mut scene = SceneConfig::for_scene(scenario.backdrop, scenario.lighting);
+    scene.width = o.width;
+    scene.height = o.height;
+    let exposure = scene.exposure_s;
+    let ring_m = scene.ring_diameter_m;
+    let renderer = Renderer::new(scene, o.seed);
+    let mut detector = make_detector(o.detector, o)?;
+    // The baseline detector runs in shadow on the same ROIs when it is not the one driving.
+    let mut shadow: Option<Box<dyn Detector>> = match o.detector {
+        DetectorChoice::Traditional => None,
+    };
+    let mut lp = LocaliserParams::paper(o.width as f64, o.height as f64, o.fps);
+    lp.zoom_table = zoom_table.clone();
+    let rows = report_rows();
+    let mut chains = Vec::new();
+    for (k, (_, filter, dir)) in rows.iter().enumerate() {
+        let mut p = lp.clone();
+        p.direction = *dir;
+        chains.push(Localiser::new(p, *filter, o.seed.wrapping_add(k as u64 * 7919))?);
+    }
+    let mut baseline = Localiser::new(lp.clone(), RangeFilter::Butterworth, o.seed)?;
+    let mut history = PoseHistory::new(3.0, 0.1);
+
+    let mut frames = Vec::with_capacity(total as usize);
+    let mut saved = Vec::new();
+    for cmd in controller.start() {
+        let _ = camera.command(cmd);
+    }
+    let mut busy_until = 0.0_f64;
+    let mut next_poll = 0.0_f64;
+    for k in 0..total {
+        let t_exp = k as f64 * period;
+        let t_traj = t0 + t_exp;
+        let arrive = t_exp + o.video_latency_s;
+        let next_arrive = arrive + period;
+        let start = arrive.max(busy_until);
+        let truth = scenario.trajectory.position(t_traj);
+        let mut rec = FrameRecord {
+            index: k,
+            t_s: t_exp,
+            processed: false,
+            mode: controller.mode(),
+            pose: None,
+            true_pan_rad: 0.0,
+            true_tilt_rad: 0.0,
+            true_hfov_rad: 0.0,
+            truth_m: truth,
+            truth_px: None,
+            windows: 0,
+            detection: None,
+            shadow_detection: None,
+            estimates: vec![None; rows.len() + 1],
+            pipeline_wall_s: 0.0,
+            render_wall_s: 0.0,
+        };
+        if start >= next_arrive {
+            // Busy past the next frame's arrival: this one is replaced by the newer frame.
+            clock.set(clock.now().max(arrive));
+            let hs = head.true_state_at(t_exp);
+            rec.true_pan_rad = hs.pan_rad;
+            rec.true_tilt_rad = hs.tilt_rad;
+            rec.true_hfov_rad = hs.hfov_rad;
+            frames.push(rec);
+            progress(k + 1, total);
+            continue;
+        }
+        // The PTZ worker's position replies up to the moment processing starts.
+        while next_poll <= start {
+            clock.set(next_poll.max(clock.now()));
+            if let Ok(r) = camera.query() {
+                history.push(r);
+            }
+            next_poll += o.poll_interval_s;
+        }
+        clock.set(start);
+        // Truth for rendering (the simulator may read it; the pipeline may not).
+        let h0 = head.true_state_at(t_exp - exposure / 2.0);
+        let h1 = head.true_state_at(t_exp + exposure / 2.0);
+        let hm = head.true_state_at(t_exp);
+        let view = |h: &crate::ptz::virtual_ptz::HeadState| CameraView {
+            pan: h.pan_rad,
+            tilt: h.tilt_rad,
+            hfov: h.hfov_rad,
+            width: o.width as f64,
+            height: o.height as f64,
+        };
+        let (v0, v1, vm) = (view(&h0), view(&h1), view(&hm));
+        rec.true_pan_rad = hm.pan_rad;
+        rec.true_tilt_rad = hm.tilt_rad;
+        rec.true_hfov_rad = hm.hfov_rad;
+        rec.truth_px = vm.project(truth).map(|(u, v, depth)| (u, v, ring_m * vm.focal() / depth.max(1e-6)));
+        let r0 = robot_pose(scenario, t_traj - exposure / 2.0);
+        let r1 = robot_pose(scenario, t_traj + exposure / 2.0);
+        let tr = Instant::now();
+        let image = renderer.render(k, &v0, &v1, &r0, &r1);
+        rec.render_wall_s = tr.elapsed().as_secs_f64();
+
+        // ---- the pipeline: pixels and replies only from here ----
+        let tp = Instant::now();
+        let pose = history.at(t_exp).unwrap_or(PtzPose {
+            pan_rad: 0.0,
+            tilt_rad: 0.0,
+            zoom_state: 0,
+        });
+        let rois = controller.plan(&pose);
+        let detection = detect_in_rois(detector.as_mut(), &image, &rois);
+        let shadow_detection = shadow.as_mut().and_then(|s| detect_in_rois(s.as_mut(), &image, &rois));
+        let cost = o.cost_per_frame_s + o.cost_per_window_s * rois.len() as f64;
+        busy_until = start + cost;
+        clock.set(busy_until);
+        for cmd in controller.update(t_exp, detection.as_ref(), &pose, period) {
+            // A lost command is not fatal: the next frame sends a fresh one.
+            let _ = camera.command(cmd);
+        }
+        for (i, chain) in chains.iter_mut().enumerate() {
+            rec.estimates[i] = chain.update(t_exp, &pose, detection.as_ref());
+        }
+        let base_det = if shadow.is_some() {
+            shadow_detection.as_ref()
+        } else {
+            detection.as_ref()
+        };
+        rec.estimates[rows.len()] = baseline.update(t_exp, &pose, base_det);
+        rec.pipeline_wall_s = tp.elapsed().as_secs_f64();
+        // ---- end of the pipeline ----
+
+        rec.processed = true;
+        rec.mode = controller.mode();
+        rec.pose = Some(pose);
+        rec.windows = rois.len();
+        rec.detection = detection;
+        rec.shadow_detection = shadow_detection;
+        if o.keep_frames {
+            saved.push((k, image));
+        }
+        frames.push(rec);
+        progress(k + 1, total);
+    }
+    for cmd in controller.stop() {
+        let _ = camera.command(cmd);
+    }
+    let mut names: Vec<String> = rows.iter().map(|r| r.0.to_string()).collect();
+    names.push("traditional + BW 1 Hz".into());
+    Ok(SimRun {
+        scenario: scenario.name.clone(),
+        options: o.clone(),
+        rows: names,
+        frames,
+        saved_frames: saved,
+    })
+}
+

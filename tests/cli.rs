@@ -1,0 +1,55 @@
+//! The command line: help on every command, bad input gives a clear error and a documented exit
+//! code.
+
+mod util;
+use util::*;
+
+#[test]
+fn help_on_every_command() {
+    for args in [&["--help"][..], &["sim", "--help"]] {
+        let o = ptzloc(args);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        assert!(stdout(&o).contains("Usage"), "{args:?}");
+    }
+}
+
+#[test]
+fn unknown_scenario_is_a_usage_error() {
+    let o = ptzloc(&["sim", "--scenario", "moon-base", "-q"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("moon-base") && e.contains("s-path"), "{e}");
+}
+
+#[test]
+fn missing_trajectory_file_exits_66() {
+    let o = ptzloc(&["sim", "--trajectory", "/nonexistent/path.csv", "-q"]);
+    assert_eq!(o.status.code(), Some(66));
+    assert!(stderr(&o).contains("/nonexistent/path.csv"));
+}
+
+#[test]
+fn bad_trajectory_files_name_file_line_and_field() {
+    let dir = TempDir::new("cli-bad-csv");
+    let cases = [
+        ("empty.csv", "", "empty"),
+        ("field.csv", "t_s,x_m,y_m,z_m\n0,9,0,3\n0.5,9,oops,3\n", ":3: field 'y_m'"),
+        ("nan.csv", "t_s,x_m,y_m,z_m\n0,9,0,3\n0.5,9,inf,3\n", "finite"),
+        ("header.csv", "time,x,y,z\n0,9,0,3\n", "header"),
+        ("order.csv", "t_s,x_m,y_m,z_m\n0,9,0,3\n0,9,0,3\n", "t_s"),
+    ];
+    for (name, body, needle) in cases {
+        let p = dir.file(name, body);
+        let o = ptzloc(&["sim", "--trajectory", p.to_str().unwrap(), "-q"]);
+        assert_eq!(o.status.code(), Some(65), "{name}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains(name) && e.contains(needle), "{name}: {e}");
+    }
+}
+
+#[test]
+fn non_positive_fps_is_rejected() {
+    let o = ptzloc(&["sim", "--fps", "0", "--frames", "3", "-q"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("fps"), "{}", stderr(&o));
+}
