@@ -1,1 +1,858 @@
-//! Traditional detector.
+//! Traditional ellipse detection, the paper's baseline "TED" (§IV, Fig. 6, Tables II–III):
+//! colour threshold → binary mask → contours → direct ellipse fit → gates, best candidate wins.
+//!
+//! Pipeline for one image (ROI or full frame; answers in that image's pixels, pixel (x, y)
+//! covering [x, x+1) × [y, y+1) so its centre is (x + ½, y + ½)):
+//! 1. Mask: green LED pixels (G ≥ `green_min` and G − max(R, B) ≥ `green_margin`), plus
+//!    saturated near-white pixels (min(R, G, B) ≥ `saturated_min`) connected to green ones —
+//!    the LED cores clip to white while their glow stays green.
+//! 2. Morphological closing (square, `close_radius_px`) bridges small gaps between beads.
+//! 3. Connected components (8-connected); their boundary pixels are the contours. At low zoom
+//!    the ring is one annulus (outer and inner contour); at high zoom a chain of separate beads,
+//!    so components closer than `group_gap_px` are also grouped into one candidate.
+//! 4. Each candidate's contour points are fitted (Halíř–Flusser); the points are then split
+//!    into those outside and inside that first fit (outer/inner contour of an annulus, or the
+//!    outer/inner halves of beads), each side is fitted again and the two are averaged, which
+//!    puts the answer on the LEDs' centre line rather than on the glow's outer edge.
+//! 5. Gates: semi-major axis, axis ratio, fit residual, angular coverage of the contour around
+//!    the ellipse (occlusion allowed down to `min_coverage`), and interior fill (a ring is hollow,
+//!    a green disc or patch is not). Score = coverage · (1 − fill) / (1 + (residual/max)²).
+//!
+//! Contours are extracted here rather than through a crate: a labelling pass and a boundary test
+//! are a few dozen lines, and no lightweight, well-kept crate does just this without pulling in
+//! a whole vision stack.
+
+// `!(x >= lo)` is deliberate in the gates: it rejects NaN as well as out-of-range values.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
+use serde::{Deserialize, Serialize};
+
+use super::ellipse_fit::{fit_ellipse_direct, residual_px};
+use super::{DetectError, Detector};
+use crate::types::{Detection, Ellipse, RgbImage};
+
+/// Thresholds of the traditional detector; they live in the configuration (`[detect.traditional]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TraditionalParams {
+    /// Minimum green level of an LED pixel (0–255).
+    pub green_min: u8,
+    /// How far G must exceed max(R, B) (0–255).
+    pub green_margin: u8,
+    /// Level all three channels must reach for a saturated core pixel (accepted only when
+    /// connected to green pixels) (1–255).
+    pub saturated_min: u8,
+    /// Saturated pixels count only within this many steps (through saturated pixels) of a
+    /// green one: LED cores are small, a white wall behind the ring is not (0–20).
+    pub saturated_reach_px: u32,
+    /// Radius of the square closing that bridges gaps between beads, px (0–10).
+    pub close_radius_px: u32,
+    /// Components smaller than this are speckle and ignored, px² (≥ 1).
+    pub min_blob_area_px: u32,
+    /// Components whose bounding boxes are at most this far apart form one candidate, px (0–200).
+    pub group_gap_px: f64,
+    /// Gate on the fitted semi-major axis, px.
+    pub min_semi_major_px: f64,
+    pub max_semi_major_px: f64,
+    /// Gate on b/a (0–1]: a ring seen almost edge-on is rejected.
+    pub min_axis_ratio: f64,
+    /// Gate on the RMS radial residual of the contour points to their side's fit, px.
+    pub max_residual_px: f64,
+    /// Minimum fraction of the ellipse's 36 angular sectors holding contour points (0–1).
+    pub min_coverage: f64,
+    /// Maximum fraction of the ellipse's inner part (normalised radius ≤ 0.4) that is mask (0–1).
+    pub max_interior_fill: f64,
+    /// Minimum number of contour points of a candidate (≥ 5).
+    pub min_contour_points: u32,
+    /// At most this many components (largest first) are considered (≥ 1).
+    pub max_components: u32,
+}
+
+impl Default for TraditionalParams {
+    /// Defaults tuned on the simulator's renderings: the camera runs with brightness low
+    /// (§III-E), so the LEDs are the brightest green in the image.
+    fn default() -> Self {
+        TraditionalParams {
+            green_min: 100,
+            green_margin: 40,
+            saturated_min: 220,
+            saturated_reach_px: 4,
+            close_radius_px: 1,
+            min_blob_area_px: 3,
+            group_gap_px: 12.0,
+            min_semi_major_px: 5.0,
+            max_semi_major_px: 1000.0,
+            min_axis_ratio: 0.1,
+            max_residual_px: 3.0,
+            min_coverage: 0.5,
+            max_interior_fill: 0.25,
+            min_contour_points: 12,
+            max_components: 256,
+        }
+    }
+}
+
+impl TraditionalParams {
+    /// Checks every field against its allowed range.
+    pub fn validate(&self) -> Result<(), DetectError> {
+        fn bad(name: &'static str, value: impl ToString, allowed: &'static str) -> DetectError {
+            DetectError::InvalidParameter {
+                name,
+                value: value.to_string(),
+                allowed,
+            }
+        }
+        let p = self;
+        if p.saturated_min == 0 {
+            return Err(bad("saturated_min", p.saturated_min, "1 to 255"));
+        }
+        if p.saturated_reach_px > 20 {
+            return Err(bad("saturated_reach_px", p.saturated_reach_px, "0 to 20"));
+        }
+        if p.close_radius_px > 10 {
+            return Err(bad("close_radius_px", p.close_radius_px, "0 to 10"));
+        }
+        if p.min_blob_area_px == 0 {
+            return Err(bad("min_blob_area_px", p.min_blob_area_px, "at least 1"));
+        }
+        if !(0.0..=200.0).contains(&p.group_gap_px) {
+            return Err(bad("group_gap_px", p.group_gap_px, "0 to 200 px"));
+        }
+        if !(p.min_semi_major_px >= 2.0 && p.min_semi_major_px.is_finite()) {
+            return Err(bad(
+                "min_semi_major_px",
+                p.min_semi_major_px,
+                "at least 2 px",
+            ));
+        }
+        if !(p.max_semi_major_px > p.min_semi_major_px && p.max_semi_major_px <= 1e5) {
+            return Err(bad(
+                "max_semi_major_px",
+                p.max_semi_major_px,
+                "greater than min_semi_major_px and at most 100000 px",
+            ));
+        }
+        if !(p.min_axis_ratio > 0.0 && p.min_axis_ratio <= 1.0) {
+            return Err(bad("min_axis_ratio", p.min_axis_ratio, "in (0, 1]"));
+        }
+        if !(p.max_residual_px > 0.0 && p.max_residual_px <= 100.0) {
+            return Err(bad("max_residual_px", p.max_residual_px, "in (0, 100] px"));
+        }
+        if !(0.0..=1.0).contains(&p.min_coverage) {
+            return Err(bad("min_coverage", p.min_coverage, "0 to 1"));
+        }
+        if !(0.0..=1.0).contains(&p.max_interior_fill) {
+            return Err(bad("max_interior_fill", p.max_interior_fill, "0 to 1"));
+        }
+        if p.min_contour_points < 5 {
+            return Err(bad(
+                "min_contour_points",
+                p.min_contour_points,
+                "at least 5",
+            ));
+        }
+        if p.max_components == 0 {
+            return Err(bad("max_components", p.max_components, "at least 1"));
+        }
+        Ok(())
+    }
+}
+
+/// The paper's baseline detector (threshold → contours → ellipse fit → gates).
+#[derive(Debug, Clone)]
+pub struct TraditionalDetector {
+    params: TraditionalParams,
+}
+
+/// Number of angular sectors for the coverage measure.
+const SECTORS: usize = 36;
+
+impl TraditionalDetector {
+    /// Builds a detector after validating `params`.
+    pub fn new(params: TraditionalParams) -> Result<Self, DetectError> {
+        params.validate()?;
+        Ok(TraditionalDetector { params })
+    }
+
+    pub fn params(&self) -> &TraditionalParams {
+        &self.params
+    }
+
+    /// Step 1: the LED colour mask (1 = LED).
+    fn colour_mask(&self, img: &RgbImage) -> Vec<u8> {
+        let p = &self.params;
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let raw = img.as_raw();
+        let mut mask = vec![0u8; w * h];
+        let mut sat = vec![false; w * h];
+        for (i, px) in raw.chunks_exact(3).enumerate() {
+            let (r, g, b) = (px[0], px[1], px[2]);
+            if g >= p.green_min && g as i16 - r.max(b) as i16 >= p.green_margin as i16 {
+                mask[i] = 1;
+            } else if r.min(g).min(b) >= p.saturated_min {
+                sat[i] = true;
+            }
+        }
+        // Saturated cores count when their saturated region reaches green (8-neighbours), up to
+        // `saturated_reach_px` steps away: a breadth-first flood with a depth limit.
+        let mut frontier: Vec<usize> = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                if sat[i] && neighbours8(x, y, w, h).any(|j| mask[j] == 1) {
+                    frontier.push(i);
+                }
+            }
+        }
+        for _ in 0..p.saturated_reach_px {
+            if frontier.is_empty() {
+                break;
+            }
+            for &i in &frontier {
+                mask[i] = 2; // mark now so the next ring of the flood does not revisit
+            }
+            let mut next = Vec::new();
+            for &i in &frontier {
+                let (x, y) = (i % w, i / w);
+                next.extend(neighbours8(x, y, w, h).filter(|&j| sat[j] && mask[j] == 0));
+            }
+            next.sort_unstable();
+            next.dedup();
+            frontier = next;
+        }
+        for m in mask.iter_mut() {
+            *m = (*m != 0) as u8;
+        }
+        mask
+    }
+}
+
+fn neighbours8(x: usize, y: usize, w: usize, h: usize) -> impl Iterator<Item = usize> {
+    let x0 = x.saturating_sub(1);
+    let x1 = (x + 1).min(w - 1);
+    let y0 = y.saturating_sub(1);
+    let y1 = (y + 1).min(h - 1);
+    (y0..=y1)
+        .flat_map(move |yy| (x0..=x1).map(move |xx| (xx, yy)))
+        .filter(move |&(xx, yy)| xx != x || yy != y)
+        .map(move |(xx, yy)| yy * w + xx)
+}
+
+/// Binary dilation (`grow`) or erosion with a (2r+1)² square, separably via running counts.
+/// Outside the image counts as background for dilation and as foreground for erosion, so a
+/// closing does not eat into shapes cut by the image edge.
+fn morph(mask: &[u8], w: usize, h: usize, r: usize, grow: bool) -> Vec<u8> {
+    let pass = |src: &[u8], len: usize, stride: usize, lines: usize, line_stride: usize| {
+        let mut out = vec![0u8; src.len()];
+        let mut prefix = vec![0u32; len + 1];
+        for l in 0..lines {
+            let base = l * line_stride;
+            for k in 0..len {
+                prefix[k + 1] = prefix[k] + src[base + k * stride] as u32;
+            }
+            for k in 0..len {
+                let lo = k.saturating_sub(r);
+                let hi = (k + r).min(len - 1);
+                let count = prefix[hi + 1] - prefix[lo];
+                let on = if grow {
+                    count > 0
+                } else {
+                    count as usize == hi + 1 - lo
+                };
+                out[base + k * stride] = on as u8;
+            }
+        }
+        out
+    };
+    let horiz = pass(mask, w, 1, h, w);
+    pass(&horiz, h, w, w, 1)
+}
+
+/// One candidate's fitted ellipse and its quality figures.
+#[derive(Debug, Clone, Copy)]
+struct Scored {
+    ellipse: Ellipse,
+    score: f64,
+}
+
+struct Component {
+    area: usize,
+    bbox: [usize; 4], // x0, y0, x1, y1 inclusive
+    contour: Vec<[f64; 2]>,
+}
+
+impl Detector for TraditionalDetector {
+    fn name(&self) -> &'static str {
+        "traditional"
+    }
+
+    fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+        let p = &self.params;
+        let (w, h) = (roi.width() as usize, roi.height() as usize);
+        if w < 3 || h < 3 {
+            return None;
+        }
+        let mut mask = self.colour_mask(roi);
+        let r = p.close_radius_px as usize;
+        if r > 0 {
+            mask = morph(&morph(&mask, w, h, r, true), w, h, r, false);
+        }
+        let comps = components(
+            &mask,
+            w,
+            h,
+            p.min_blob_area_px as usize,
+            p.max_components as usize,
+        );
+        if comps.is_empty() {
+            return None;
+        }
+        // Single-linkage grouping on bounding-box gaps (high zoom: separate beads).
+        let k = comps.len();
+        let mut parent: Vec<usize> = (0..k).collect();
+        fn find(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                parent[i] = parent[parent[i]];
+                i = parent[i];
+            }
+            i
+        }
+        for i in 0..k {
+            for j in i + 1..k {
+                let (a, b) = (&comps[i].bbox, &comps[j].bbox);
+                let gx = (b[0] as f64 - a[2] as f64).max(a[0] as f64 - b[2] as f64) - 1.0;
+                let gy = (b[1] as f64 - a[3] as f64).max(a[1] as f64 - b[3] as f64) - 1.0;
+                if gx.max(gy) <= p.group_gap_px {
+                    let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                    parent[ri] = rj;
+                }
+            }
+        }
+        let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+        for i in 0..k {
+            let root = find(&mut parent, i);
+            groups.entry(root).or_default().push(i);
+        }
+        let mut candidates: Vec<Vec<usize>> = Vec::new();
+        for members in groups.into_values() {
+            if members.len() > 1 {
+                // A large component may be the ring with a distractor grouped beside it.
+                for &m in &members {
+                    let b = comps[m].bbox;
+                    let size = (b[2] - b[0]).max(b[3] - b[1]) as f64 + 1.0;
+                    if size >= 2.0 * p.min_semi_major_px {
+                        candidates.push(vec![m]);
+                    }
+                }
+            }
+            candidates.push(members);
+        }
+
+        let mut best: Option<Scored> = None;
+        let mut pts: Vec<[f64; 2]> = Vec::new();
+        for cand in &candidates {
+            pts.clear();
+            for &m in cand {
+                pts.extend_from_slice(&comps[m].contour);
+            }
+            if let Some(s) = self.evaluate(&pts, &mask, w, h) {
+                if best.map_or(true, |b| s.score > b.score) {
+                    best = Some(s);
+                }
+            }
+        }
+        best.map(|s| Detection {
+            ellipse: s.ellipse,
+            score: s.score,
+        })
+    }
+}
+
+impl TraditionalDetector {
+    /// Steps 4–5 for one candidate's contour points.
+    fn evaluate(&self, pts: &[[f64; 2]], mask: &[u8], w: usize, h: usize) -> Option<Scored> {
+        let p = &self.params;
+        if pts.len() < p.min_contour_points as usize {
+            return None;
+        }
+        let e0 = fit_ellipse_direct(pts)?;
+        if e0.a > 2.0 * p.max_semi_major_px {
+            return None;
+        }
+        // Split into outer and inner side of the first fit and refit each (centre line of the
+        // LEDs instead of the glow's edge).
+        let (outer, inner): (Vec<[f64; 2]>, Vec<[f64; 2]>) =
+            pts.iter().partition(|q| norm_radius(&e0, q) >= 1.0);
+        let min_side = 6.max(pts.len() / 7);
+        let mut ellipse = e0;
+        let mut residual = residual_px(&e0, pts);
+        if outer.len() >= min_side && inner.len() >= min_side {
+            if let (Some(eo), Some(ei)) = (fit_ellipse_direct(&outer), fit_ellipse_direct(&inner)) {
+                let centre_gap = (eo.u - ei.u).hypot(eo.v - ei.v);
+                if centre_gap <= 2.0_f64.max(0.25 * e0.b) {
+                    ellipse = average(&eo, &ei);
+                    let ro = residual_px(&eo, &outer);
+                    let ri = residual_px(&ei, &inner);
+                    residual = ((ro * ro * outer.len() as f64 + ri * ri * inner.len() as f64)
+                        / pts.len() as f64)
+                        .sqrt();
+                }
+            }
+        }
+        let e = ellipse;
+        if !(e.a >= p.min_semi_major_px && e.a <= p.max_semi_major_px) {
+            return None;
+        }
+        if !(e.b / e.a >= p.min_axis_ratio) || !(residual <= p.max_residual_px) {
+            return None;
+        }
+        // Angular coverage: sectors of the ellipse's own parametric angle holding contour points
+        // near the ellipse.
+        let (sin, cos) = e.phi.sin_cos();
+        let mut sectors = [false; SECTORS];
+        for q in pts {
+            let (du, dv) = (q[0] - e.u, q[1] - e.v);
+            let x = (cos * du + sin * dv) / e.a;
+            let y = (-sin * du + cos * dv) / e.b;
+            let rr = x.hypot(y);
+            if (0.5..=1.5).contains(&rr) {
+                let t = y.atan2(x).rem_euclid(std::f64::consts::TAU);
+                let s = ((t / std::f64::consts::TAU) * SECTORS as f64) as usize;
+                sectors[s.min(SECTORS - 1)] = true;
+            }
+        }
+        let coverage = sectors.iter().filter(|&&s| s).count() as f64 / SECTORS as f64;
+        if coverage < p.min_coverage {
+            return None;
+        }
+        // Interior fill: a ring is hollow. Samples at normalised radii 0, 0.2, 0.4.
+        let mut inside = 0usize;
+        let mut total = 0usize;
+        for (rad, n) in [(0.0, 1usize), (0.2, 8), (0.4, 16)] {
+            for k in 0..n {
+                let t = std::f64::consts::TAU * k as f64 / n as f64;
+                let (x, y) = (rad * e.a * t.cos(), rad * e.b * t.sin());
+                let u = e.u + cos * x - sin * y;
+                let v = e.v + sin * x + cos * y;
+                if u >= 0.0 && v >= 0.0 && (u as usize) < w && (v as usize) < h {
+                    total += 1;
+                    inside += mask[v as usize * w + u as usize] as usize;
+                }
+            }
+        }
+        let fill = if total == 0 {
+            0.0
+        } else {
+            inside as f64 / total as f64
+        };
+        if fill > p.max_interior_fill {
+            return None;
+        }
+        let score = coverage * (1.0 - fill) / (1.0 + (residual / p.max_residual_px).powi(2));
+        Some(Scored {
+            ellipse: e,
+            score: score.clamp(0.0, 1.0),
+        })
+    }
+}
+
+/// √((x/a)² + (y/b)²) of `q` in `e`'s axes: 1 on the ellipse.
+fn norm_radius(e: &Ellipse, q: &[f64; 2]) -> f64 {
+    let (sin, cos) = e.phi.sin_cos();
+    let (du, dv) = (q[0] - e.u, q[1] - e.v);
+    let x = cos * du + sin * dv;
+    let y = -sin * du + cos * dv;
+    (x / e.a).hypot(y / e.b)
+}
+
+/// Mean of the outer and inner contour fits; φ averaged on the doubled angle (period π),
+/// weighted by eccentricity so a near-circle's meaningless φ does not pull.
+fn average(o: &Ellipse, i: &Ellipse) -> Ellipse {
+    let wo = (o.a - o.b) / o.a + 1e-9;
+    let wi = (i.a - i.b) / i.a + 1e-9;
+    let c = wo * (2.0 * o.phi).cos() + wi * (2.0 * i.phi).cos();
+    let s = wo * (2.0 * o.phi).sin() + wi * (2.0 * i.phi).sin();
+    Ellipse::normalised(
+        0.5 * (o.u + i.u),
+        0.5 * (o.v + i.v),
+        0.5 * (o.a + i.a),
+        0.5 * (o.b + i.b),
+        0.5 * s.atan2(c),
+    )
+}
+
+/// 8-connected components of `mask` with at least `min_area` pixels, largest first, at most
+/// `max_count`; each with its contour: pixels with a 4-neighbour in the background (the image
+/// edge does not count, so a ring cut by the ROI border gains no straight contour along it).
+fn components(
+    mask: &[u8],
+    w: usize,
+    h: usize,
+    min_area: usize,
+    max_count: usize,
+) -> Vec<Component> {
+    let mut label = vec![u32::MAX; w * h];
+    let mut comps: Vec<Component> = Vec::new();
+    let mut stack: Vec<usize> = Vec::new();
+    for start in 0..w * h {
+        if mask[start] == 0 || label[start] != u32::MAX {
+            continue;
+        }
+        let id = comps.len() as u32;
+        let mut c = Component {
+            area: 0,
+            bbox: [usize::MAX, usize::MAX, 0, 0],
+            contour: Vec::new(),
+        };
+        label[start] = id;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % w, i / w);
+            c.area += 1;
+            c.bbox = [
+                c.bbox[0].min(x),
+                c.bbox[1].min(y),
+                c.bbox[2].max(x),
+                c.bbox[3].max(y),
+            ];
+            let edge = (x > 0 && mask[i - 1] == 0)
+                || (x + 1 < w && mask[i + 1] == 0)
+                || (y > 0 && mask[i - w] == 0)
+                || (y + 1 < h && mask[i + w] == 0);
+            if edge {
+                c.contour.push([x as f64 + 0.5, y as f64 + 0.5]);
+            }
+            for j in neighbours8(x, y, w, h) {
+                if mask[j] != 0 && label[j] == u32::MAX {
+                    label[j] = id;
+                    stack.push(j);
+                }
+            }
+        }
+        comps.push(c);
+    }
+    comps.retain(|c| c.area >= min_area);
+    comps.sort_by_key(|c| std::cmp::Reverse(c.area));
+    comps.truncate(max_count);
+    comps
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Dark scene (camera brightness low, §III-E) with sensor noise.
+    fn dark(w: u32, h: u32, seed: u64) -> RgbImage {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        RgbImage::from_fn(w, h, |_, _| {
+            let n: u8 = rng.gen_range(0..12);
+            image::Rgb([8 + n, 10 + n, 9 + n])
+        })
+    }
+
+    /// Cluttered scene: rectangles of sky, walls, foliage (dim, weakly green), bright windows.
+    fn cluttered(w: u32, h: u32, seed: u64) -> RgbImage {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut img = dark(w, h, seed + 1);
+        let palette = [
+            [120u8, 160, 220],
+            [90, 90, 95],
+            [130, 95, 60],
+            [60, 95, 55],
+            [200, 200, 190],
+            [250, 250, 250],
+            [40, 70, 40],
+        ];
+        for _ in 0..40 {
+            let c = palette[rng.gen_range(0..palette.len())];
+            let (x0, y0) = (rng.gen_range(0..w), rng.gen_range(0..h));
+            let (rw, rh) = (rng.gen_range(5..w / 3), rng.gen_range(5..h / 3));
+            for y in y0..(y0 + rh).min(h) {
+                for x in x0..(x0 + rw).min(w) {
+                    let n = rng.gen_range(0..16) as i16 - 8;
+                    let px = c.map(|v| (v as i16 + n).clamp(0, 255) as u8);
+                    img.put_pixel(x, y, image::Rgb(px));
+                }
+            }
+        }
+        img
+    }
+
+    /// Draws LED beads evenly spaced in parametric angle over [t0, t1) on `e`, each a saturated
+    /// core of radius `core` px with a green Gaussian glow of σ = `glow` px, added to the image.
+    fn draw_ring(
+        img: &mut RgbImage,
+        e: &Ellipse,
+        beads: usize,
+        core: f64,
+        glow: f64,
+        arc: (f64, f64),
+    ) {
+        let (sin, cos) = e.phi.sin_cos();
+        let reach = core + 3.0 * glow;
+        for k in 0..beads {
+            let t = arc.0 + (arc.1 - arc.0) * k as f64 / beads as f64;
+            let (x, y) = (e.a * t.cos(), e.b * t.sin());
+            let (cu, cv) = (e.u + cos * x - sin * y, e.v + sin * x + cos * y);
+            let (u0, u1) = (
+                (cu - reach).floor().max(0.0) as u32,
+                (cu + reach).ceil() as u32,
+            );
+            let (v0, v1) = (
+                (cv - reach).floor().max(0.0) as u32,
+                (cv + reach).ceil() as u32,
+            );
+            for py in v0..v1.min(img.height()) {
+                for px in u0..u1.min(img.width()) {
+                    let d = (px as f64 + 0.5 - cu).hypot(py as f64 + 0.5 - cv);
+                    let p = img.get_pixel_mut(px, py);
+                    if d <= core {
+                        *p = image::Rgb([255, 255, 255]);
+                        continue;
+                    }
+                    let gl = (-(d - core).powi(2) / (2.0 * glow * glow)).exp();
+                    let add = [60.0 * gl, 300.0 * gl, 80.0 * gl];
+                    for (ch, extra) in p.0.iter_mut().zip(add) {
+                        *ch = (*ch as f64 + extra).min(255.0) as u8;
+                    }
+                }
+            }
+        }
+    }
+
+    fn fill_disc(img: &mut RgbImage, cu: f64, cv: f64, r: f64, c: [u8; 3]) {
+        for y in 0..img.height() {
+            for x in 0..img.width() {
+                if (x as f64 + 0.5 - cu).hypot(y as f64 + 0.5 - cv) <= r {
+                    img.put_pixel(x, y, image::Rgb(c));
+                }
+            }
+        }
+    }
+
+    fn fill_rect(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, c: [u8; 3]) {
+        for y in y0..y0 + h {
+            for x in x0..x0 + w {
+                img.put_pixel(x, y, image::Rgb(c));
+            }
+        }
+    }
+
+    fn detector() -> TraditionalDetector {
+        TraditionalDetector::new(TraditionalParams::default()).unwrap()
+    }
+
+    const FULL: (f64, f64) = (0.0, std::f64::consts::TAU);
+
+    fn assert_close(d: &Detection, truth: &Ellipse, what: &str) {
+        let e = &d.ellipse;
+        let dc = (e.u - truth.u).hypot(e.v - truth.v);
+        eprintln!(
+            "{what}: centre error {dc:.2} px, a error {:+.2} px, score {:.3}",
+            e.a - truth.a,
+            d.score
+        );
+        assert!(
+            dc <= 2.0,
+            "{what}: centre off by {dc} px: {e:?} vs {truth:?}"
+        );
+        assert!(
+            (e.a - truth.a).abs() <= 3.0,
+            "{what}: a = {} vs {}",
+            e.a,
+            truth.a
+        );
+        assert!((0.0..=1.0).contains(&d.score), "{what}: score {}", d.score);
+    }
+
+    #[test]
+    fn low_zoom_annulus_on_dark() {
+        let truth = Ellipse::normalised(200.3, 251.7, 20.0, 15.0, 0.3);
+        let mut img = dark(448, 448, 1);
+        draw_ring(&mut img, &truth, 24, 1.0, 1.5, FULL);
+        let d = detector().detect(&img).expect("ring not found");
+        assert_close(&d, &truth, "low zoom");
+    }
+
+    #[test]
+    fn high_zoom_beads_on_dark() {
+        let truth = Ellipse::normalised(230.0, 215.0, 150.0, 110.0, -0.4);
+        let mut img = dark(448, 448, 2);
+        draw_ring(&mut img, &truth, 60, 2.5, 2.0, FULL);
+        let d = detector().detect(&img).expect("ring not found");
+        assert_close(&d, &truth, "high zoom");
+    }
+
+    #[test]
+    fn ring_on_cluttered_background() {
+        for (seed, truth) in [
+            (3, Ellipse::normalised(224.0, 224.0, 60.0, 35.0, 0.1)),
+            (4, Ellipse::normalised(150.0, 290.0, 35.0, 30.0, 1.2)),
+            (5, Ellipse::normalised(260.0, 200.0, 100.0, 60.0, -1.0)),
+        ] {
+            let mut img = cluttered(448, 448, seed);
+            draw_ring(&mut img, &truth, 48, 1.5, 1.8, FULL);
+            let d = detector()
+                .detect(&img)
+                .unwrap_or_else(|| panic!("seed {seed}: not found"));
+            assert_close(&d, &truth, &format!("cluttered seed {seed}"));
+        }
+    }
+
+    #[test]
+    fn occluded_ring_arc() {
+        // Three quarters of the ring visible (§III-C's arcs): still found, still centred.
+        let truth = Ellipse::normalised(224.0, 224.0, 70.0, 50.0, 0.2);
+        let mut img = dark(448, 448, 6);
+        draw_ring(
+            &mut img,
+            &truth,
+            36,
+            1.5,
+            1.8,
+            (-0.5, -0.5 + 1.5 * std::f64::consts::PI),
+        );
+        let d = detector().detect(&img).expect("arc not found");
+        assert_close(&d, &truth, "arc");
+    }
+
+    #[test]
+    fn no_ring_gives_none() {
+        for seed in 10..14 {
+            assert!(detector().detect(&dark(448, 448, seed)).is_none());
+            let det = detector().detect(&cluttered(448, 448, seed));
+            assert!(det.is_none(), "seed {seed}: false detection {det:?}");
+        }
+    }
+
+    #[test]
+    fn green_distractors_rejected_or_lower() {
+        let green = [40u8, 230, 50];
+        let mut only = cluttered(448, 448, 20);
+        fill_disc(&mut only, 120.0, 120.0, 30.0, green);
+        fill_rect(&mut only, 280, 300, 90, 50, green);
+        let distractor = detector().detect(&only);
+
+        let truth = Ellipse::normalised(300.0, 150.0, 50.0, 40.0, 0.5);
+        let mut with_ring = only.clone();
+        draw_ring(&mut with_ring, &truth, 40, 1.5, 1.8, FULL);
+        let d = detector()
+            .detect(&with_ring)
+            .expect("ring not found beside distractors");
+        assert_close(&d, &truth, "ring beside distractors");
+        if let Some(x) = distractor {
+            assert!(x.score < d.score, "distractor {x:?} scored ≥ ring {d:?}");
+        }
+    }
+
+    #[test]
+    fn params_validated_with_field_names() {
+        assert!(TraditionalDetector::new(TraditionalParams::default()).is_ok());
+        let cases: Vec<(TraditionalParams, &str)> = vec![
+            (
+                TraditionalParams {
+                    min_axis_ratio: 0.0,
+                    ..Default::default()
+                },
+                "min_axis_ratio",
+            ),
+            (
+                TraditionalParams {
+                    max_semi_major_px: 3.0,
+                    ..Default::default()
+                },
+                "max_semi_major_px",
+            ),
+            (
+                TraditionalParams {
+                    min_coverage: 1.5,
+                    ..Default::default()
+                },
+                "min_coverage",
+            ),
+            (
+                TraditionalParams {
+                    max_residual_px: f64::NAN,
+                    ..Default::default()
+                },
+                "max_residual_px",
+            ),
+            (
+                TraditionalParams {
+                    close_radius_px: 11,
+                    ..Default::default()
+                },
+                "close_radius_px",
+            ),
+            (
+                TraditionalParams {
+                    min_contour_points: 4,
+                    ..Default::default()
+                },
+                "min_contour_points",
+            ),
+        ];
+        for (p, field) in cases {
+            let msg = TraditionalDetector::new(p).unwrap_err().to_string();
+            assert!(msg.contains(field), "message {msg:?} does not name {field}");
+        }
+    }
+
+    #[test]
+    fn params_serde_defaults_and_unknown_fields() {
+        let p: TraditionalParams = serde_json::from_str(r#"{"green_min": 90}"#).unwrap();
+        assert_eq!(
+            p,
+            TraditionalParams {
+                green_min: 90,
+                ..Default::default()
+            }
+        );
+        assert!(serde_json::from_str::<TraditionalParams>(r#"{"green_mn": 90}"#).is_err());
+        let back: TraditionalParams =
+            serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
+        assert_eq!(back, p);
+    }
+
+    #[test]
+    fn tiny_and_uniform_images_do_not_panic() {
+        let mut d = detector();
+        assert!(d.detect(&RgbImage::new(1, 1)).is_none());
+        assert!(d.detect(&RgbImage::new(0, 0)).is_none());
+        assert!(d
+            .detect(&RgbImage::from_pixel(64, 64, image::Rgb([40, 250, 40])))
+            .is_none());
+        assert!(d
+            .detect(&RgbImage::from_pixel(64, 64, image::Rgb([255, 255, 255])))
+            .is_none());
+    }
+
+    /// Timing figure (never asserted): `cargo test --release --lib traditional -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn timing_448_roi() {
+        let truth = Ellipse::normalised(224.0, 224.0, 60.0, 35.0, 0.1);
+        let mut img = cluttered(448, 448, 3);
+        draw_ring(&mut img, &truth, 48, 1.5, 1.8, FULL);
+        let mut full = cluttered(1920, 1080, 7);
+        draw_ring(
+            &mut full,
+            &truth.translated(800.0, 300.0),
+            48,
+            1.5,
+            1.8,
+            FULL,
+        );
+        let mut d = detector();
+        for (name, im, reps) in [("448x448 ROI", &img, 200), ("1920x1080 frame", &full, 20)] {
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                std::hint::black_box(d.detect(im));
+            }
+            let ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+            println!("traditional detector, {name}: {ms:.3} ms per image");
+        }
+    }
+}
