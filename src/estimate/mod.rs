@@ -2,6 +2,7 @@
 //! filter on ρ (Algorithm 1, Eqs. (5)–(6)) and the Butterworth smoothers on HFOV and the angles.
 
 pub mod butterworth;
+pub mod localiser;
 pub mod particle;
 pub mod range;
 
