@@ -31,6 +31,22 @@ struct Cli {
 enum Command {
     /// Run the whole pipeline against the built-in simulator and print the accuracy report.
     Sim(SimArgs),
+    /// Run a detector on image files (an image of at most 448 px a side is one ROI; a larger one is
+    /// searched with the sliding window).
+    Detect(DetectArgs),
+}
+
+#[derive(clap::Args)]
+struct DetectArgs {
+    /// Image files (PNG or JPEG).
+    #[arg(required = true, value_name = "IMAGE")]
+    images: Vec<PathBuf>,
+    /// The detector to run.
+    #[arg(long, value_enum, default_value = "traditional")]
+    detector: DetectorArg,
+    /// One JSON object per line: {"file","present","score","u","v","a","b","phi"} or {"file","error"}.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -94,6 +110,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Sim(a) => sim(a),
+        Command::Detect(a) => detect(a),
     }
 }
 
@@ -165,6 +182,66 @@ fn sim(a: SimArgs) -> ExitCode {
         report.to_text()
     };
     if out.write_all(text.as_bytes()).is_err() {
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    ExitCode::SUCCESS
+}
+
+fn detect(a: DetectArgs) -> ExitCode {
+    use ptzloc::control::{sliding_windows, ControllerParams};
+    use ptzloc::detect::traditional::{TraditionalDetector, TraditionalParams};
+    let mut detector: Box<dyn ptzloc::detect::Detector> = match a.detector {
+        DetectorArg::Traditional => match TraditionalDetector::new(TraditionalParams::default()) {
+            Ok(d) => Box::new(d),
+            Err(e) => return fail(EXIT_FAILURE, e),
+        },
+    };
+    let cp = ControllerParams::default();
+    let mut failures = 0;
+    let mut out = std::io::stdout().lock();
+    for path in &a.images {
+        let file = path.display().to_string();
+        let img = match image::open(path) {
+            Ok(i) => i.to_rgb8(),
+            Err(e) => {
+                failures += 1;
+                let line = if a.json {
+                    serde_json::json!({ "file": file, "error": e.to_string() }).to_string()
+                } else {
+                    format!("{file}: error: {e}")
+                };
+                let _ = writeln!(out, "{line}");
+                continue;
+            }
+        };
+        let (w, h) = img.dimensions();
+        let rois = if w <= cp.roi_px && h <= cp.roi_px {
+            vec![ptzloc::types::Roi { x: 0, y: 0, w, h }]
+        } else {
+            sliding_windows(w, h, cp.roi_px, cp.window_overlap_px)
+        };
+        let det = runner::detect_in_rois(detector.as_mut(), &img, &rois);
+        let line = match (det, a.json) {
+            (Some(d), true) => serde_json::json!({
+                "file": file, "present": true, "score": d.score,
+                "u": d.ellipse.u, "v": d.ellipse.v, "a": d.ellipse.a, "b": d.ellipse.b, "phi": d.ellipse.phi,
+            })
+            .to_string(),
+            (None, true) => serde_json::json!({
+                "file": file, "present": false, "score": 0.0,
+                "u": null, "v": null, "a": null, "b": null, "phi": null,
+            })
+            .to_string(),
+            (Some(d), false) => format!(
+                "{file}: ring at ({:.1}, {:.1}) px, a {:.1} b {:.1} px, phi {:.3} rad, score {:.2}",
+                d.ellipse.u, d.ellipse.v, d.ellipse.a, d.ellipse.b, d.ellipse.phi, d.score
+            ),
+            (None, false) => format!("{file}: no ring"),
+        };
+        let _ = writeln!(out, "{line}");
+    }
+    if failures > 0 {
+        eprintln!("ptzloc: error: {failures} of {} file(s) could not be read", a.images.len());
         return ExitCode::from(EXIT_FAILURE);
     }
     ExitCode::SUCCESS

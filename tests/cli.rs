@@ -6,7 +6,7 @@ use util::*;
 
 #[test]
 fn help_on_every_command() {
-    for args in [&["--help"][..], &["sim", "--help"]] {
+    for args in [&["--help"][..], &["sim", "--help"], &["detect", "--help"]] {
         let o = ptzloc(args);
         assert!(o.status.success(), "{args:?}: {}", stderr(&o));
         assert!(stdout(&o).contains("Usage"), "{args:?}");
@@ -52,4 +52,32 @@ fn non_positive_fps_is_rejected() {
     let o = ptzloc(&["sim", "--fps", "0", "--frames", "3", "-q"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("fps"), "{}", stderr(&o));
+}
+
+#[test]
+fn detect_reports_each_file_and_fails_at_the_end_for_bad_ones() {
+    let dir = TempDir::new("cli-detect");
+    let blank = dir.path().join("blank.png");
+    image::RgbImage::from_pixel(320, 240, image::Rgb([30, 30, 30]))
+        .save(&blank)
+        .unwrap();
+    let junk = dir.file("junk.png", "this is not a PNG");
+    let missing = dir.path().join("missing.jpg");
+    let o = ptzloc(&[
+        "detect",
+        "--json",
+        junk.to_str().unwrap(),
+        blank.to_str().unwrap(),
+        missing.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let lines: Vec<serde_json::Value> = stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
+        .collect();
+    assert_eq!(lines.len(), 3);
+    assert!(lines[0]["error"].is_string() && lines[0]["file"].as_str().unwrap().ends_with("junk.png"));
+    assert_eq!(lines[1]["present"], false);
+    assert!(lines[2]["error"].is_string());
+    assert!(stderr(&o).contains("2 of 3"));
 }
