@@ -1,1 +1,387 @@
-//! Frame rendering for the simulator.
+//! Frame rendering for the simulator: the camera pose and the robot pose in, a full RGB frame out
+//! (DESIGN.md "The simulator": detectors see only these pixels).
+//!
+//! Scenes follow §IV: the building-inspection S path outdoors in a netted arena, the indoor room
+//! with a glass ceiling (daylight and lamps, or dark), and the outdoor 20×20 m field. The camera's
+//! brightness is low (§III-E), so day backgrounds are moderately dark and the LEDs saturate.
+//!
+//! Pixel convention: pixel (x, y) is sampled at (x + ½, y + ½) in the continuous image coordinates
+//! of [`CameraView::project`] (origin at the top-left corner of the frame), so a detector that
+//! averages pixel indices should add ½ to compare with the projection.
+
+mod post;
+mod robot;
+mod scene;
+mod tex;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::geometry::{wrap_pi, CameraView, Vec3};
+use crate::types::RgbImage;
+
+/// What stands behind the robot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backdrop {
+    /// Building facade 14 m ahead in a netted arena (§IV, S path).
+    Building,
+    /// A 6 × 6 × 4.1 m room with a glass ceiling (§IV-D a, b).
+    Indoor,
+    /// A grass field with a far tree line (§IV-D c).
+    Outdoor,
+}
+
+/// How the scene is lit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lighting {
+    Day,
+    /// Daylight through the glass ceiling plus lamps.
+    IndoorMixed,
+    /// No external light: only small emitters (EXIT sign, standby LEDs, a screen) and the ring.
+    Dark,
+}
+
+/// Errors in a renderer configuration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RenderError {
+    #[error("image size {width}×{height} is not allowed: both sides must be 16..=8192 pixels")]
+    ImageSize { width: u32, height: u32 },
+    #[error("ring diameter {0} m is not allowed: it must be finite and in (0, 5] m")]
+    RingDiameter(f64),
+    #[error("led_count {0} is not allowed: it must be 1..=4096")]
+    LedCount(usize),
+    #[error("exposure {0} s is not allowed: it must be finite and in [0, 1] s")]
+    Exposure(f64),
+    #[error("noise sigma {0} is not allowed: it must be finite and in [0, 100] 8-bit levels")]
+    NoiseSigma(f64),
+    #[error("jpeg_quality {0} is not allowed: 0 (off) or 1..=100")]
+    JpegQuality(u8),
+}
+
+/// Everything the renderer needs to know about the scene and the sensor.
+#[derive(Debug, Clone)]
+pub struct SceneConfig {
+    pub backdrop: Backdrop,
+    pub lighting: Lighting,
+    pub width: u32,
+    pub height: u32,
+    pub ring_diameter_m: f64,
+    /// LED beads evenly spaced on the ring.
+    pub led_count: usize,
+    pub led_rgb: [u8; 3],
+    /// Exposure time; motion blur integrates over it and the LED glow grows with it.
+    pub exposure_s: f64,
+    /// Read noise σ in 8-bit levels (shot noise is added in proportion); 0 turns all noise off.
+    pub noise_sigma: f64,
+    /// JPEG quality of the round trip, 0 = no compression.
+    pub jpeg_quality: u8,
+    /// Green clutter in the scene (signs, plants' colours, an EXIT sign, green standby LEDs).
+    pub distractors: bool,
+}
+
+impl SceneConfig {
+    /// Defaults for a scene: 1920×1080, D = 0.30 m (§IV), 56 green beads; darker scenes expose
+    /// longer and are noisier.
+    pub fn for_scene(backdrop: Backdrop, lighting: Lighting) -> Self {
+        let (exposure_s, noise_sigma) = match lighting {
+            Lighting::Day => (0.02, 2.0),
+            Lighting::IndoorMixed => (0.02, 3.0),
+            Lighting::Dark => (0.04, 6.0),
+        };
+        SceneConfig {
+            backdrop,
+            lighting,
+            width: 1920,
+            height: 1080,
+            ring_diameter_m: 0.30,
+            led_count: 56,
+            led_rgb: [40, 255, 60],
+            exposure_s,
+            noise_sigma,
+            jpeg_quality: 85,
+            distractors: true,
+        }
+    }
+
+    /// Checks every field against its allowed range.
+    pub fn validate(&self) -> Result<(), RenderError> {
+        let side = 16..=8192;
+        if !side.contains(&self.width) || !side.contains(&self.height) {
+            return Err(RenderError::ImageSize {
+                width: self.width,
+                height: self.height,
+            });
+        }
+        if !(self.ring_diameter_m.is_finite()
+            && self.ring_diameter_m > 0.0
+            && self.ring_diameter_m <= 5.0)
+        {
+            return Err(RenderError::RingDiameter(self.ring_diameter_m));
+        }
+        if !(1..=4096).contains(&self.led_count) {
+            return Err(RenderError::LedCount(self.led_count));
+        }
+        if !(self.exposure_s.is_finite() && (0.0..=1.0).contains(&self.exposure_s)) {
+            return Err(RenderError::Exposure(self.exposure_s));
+        }
+        if !(self.noise_sigma.is_finite() && (0.0..=100.0).contains(&self.noise_sigma)) {
+            return Err(RenderError::NoiseSigma(self.noise_sigma));
+        }
+        if self.jpeg_quality > 100 {
+            return Err(RenderError::JpegQuality(self.jpeg_quality));
+        }
+        Ok(())
+    }
+}
+
+/// The robot's pose: ring centre in the camera base frame (metres) and attitude (radians);
+/// body → base rotation R_z(yaw)·R_y(pitch)·R_x(roll).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotPose {
+    pub position: Vec3,
+    pub roll: f64,
+    pub pitch: f64,
+    pub yaw: f64,
+}
+
+impl RobotPose {
+    /// A level robot at `position` facing +x.
+    pub fn level(position: Vec3) -> Self {
+        RobotPose {
+            position,
+            roll: 0.0,
+            pitch: 0.0,
+            yaw: 0.0,
+        }
+    }
+
+    fn lerp(&self, other: &RobotPose, t: f64) -> RobotPose {
+        let l = |a: f64, b: f64| a + (b - a) * t;
+        let la = |a: f64, b: f64| a + wrap_pi(b - a) * t;
+        RobotPose {
+            position: [
+                l(self.position[0], other.position[0]),
+                l(self.position[1], other.position[1]),
+                l(self.position[2], other.position[2]),
+            ],
+            roll: la(self.roll, other.roll),
+            pitch: la(self.pitch, other.pitch),
+            yaw: la(self.yaw, other.yaw),
+        }
+    }
+}
+
+fn lerp_view(a: &CameraView, b: &CameraView, t: f64) -> CameraView {
+    CameraView {
+        pan: a.pan + wrap_pi(b.pan - a.pan) * t,
+        tilt: a.tilt + (b.tilt - a.tilt) * t,
+        hfov: a.hfov + (b.hfov - a.hfov) * t,
+        width: a.width,
+        height: a.height,
+    }
+}
+
+/// The background is shaded once per BG_STEP × BG_STEP pixels and interpolated.
+const BG_STEP: usize = 2;
+/// Most exposure instants sampled for the LEDs' motion blur.
+const MAX_LED_SAMPLES: usize = 48;
+/// Most instants for the airframe (its edges matter less than the LEDs').
+const MAX_BODY_SAMPLES: usize = 4;
+
+/// Renders frames of one scene; the world (placement of buildings, clutter, distractors) is
+/// drawn once from the seed.
+#[derive(Debug, Clone)]
+pub struct Renderer {
+    cfg: SceneConfig,
+    seed: u64,
+    world: scene::World,
+    robot: robot::Robot,
+}
+
+impl Renderer {
+    /// Builds the world once. Panics with the [`RenderError`] message if `cfg` is invalid; use
+    /// [`Renderer::try_new`] to handle that.
+    pub fn new(cfg: SceneConfig, seed: u64) -> Self {
+        match Self::try_new(cfg, seed) {
+            Ok(r) => r,
+            Err(e) => panic!("invalid scene configuration: {e}"),
+        }
+    }
+
+    pub fn try_new(cfg: SceneConfig, seed: u64) -> Result<Self, RenderError> {
+        cfg.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let world = scene::World::new(&cfg, &mut rng);
+        let robot = robot::Robot::new(cfg.ring_diameter_m, cfg.led_count);
+        Ok(Renderer {
+            cfg,
+            seed,
+            world,
+            robot,
+        })
+    }
+
+    pub fn config(&self) -> &SceneConfig {
+        &self.cfg
+    }
+
+    /// How many LEDs of the ring emit towards the camera (not hidden by the airframe, not seen
+    /// from above the ring plane) for this pose. The camera sits at the base origin.
+    pub fn visible_led_count(&self, robot: &RobotPose) -> usize {
+        self.robot
+            .led_weights(robot)
+            .iter()
+            .filter(|&&w| w > 0.02)
+            .count()
+    }
+
+    /// Frame `index`; camera views and robot poses at the start and end of the exposure (for
+    /// motion blur). The views' `width`/`height` are replaced by the configured image size.
+    pub fn render(
+        &self,
+        index: u64,
+        view0: &CameraView,
+        view1: &CameraView,
+        robot0: &RobotPose,
+        robot1: &RobotPose,
+    ) -> RgbImage {
+        let w = self.cfg.width as usize;
+        let h = self.cfg.height as usize;
+        let fit = |v: &CameraView| CameraView {
+            width: w as f64,
+            height: h as f64,
+            ..*v
+        };
+        let (v0, v1) = (fit(view0), fit(view1));
+        let mid = lerp_view(&v0, &v1, 0.5);
+
+        // Background at mid-exposure on a half-resolution grid (the expensive procedural
+        // shading), smeared by how far the image centre moved (a pan/tilt smear; zoom changes
+        // during the exposure are not smeared), then interpolated to full resolution.
+        let (cols, rows) = (w.div_ceil(BG_STEP), h.div_ceil(BG_STEP));
+        let mut bg = vec![0.0f32; cols * rows * 3];
+        self.world.render(&mid, &mut bg, cols, rows, BG_STEP);
+        let centre_ray = v1.to_base([v1.focal(), 0.0, 0.0]);
+        if let Some((u, v, _)) = v0.project(centre_ray) {
+            let s = BG_STEP as f64;
+            post::motion_blur(
+                &mut bg,
+                cols,
+                rows,
+                (u - w as f64 / 2.0) / s,
+                (v - h as f64 / 2.0) / s,
+            );
+        }
+        let up = post::Upsampler::new(&bg, cols, rows, BG_STEP, w);
+
+        // Sub-exposure instants: enough that consecutive LED images overlap (≤ ~1 px apart).
+        let travel = self.led_travel_px(&v0, &v1, robot0, robot1);
+        let k_led = ((travel / 0.75).ceil() as usize + 1).clamp(1, MAX_LED_SAMPLES);
+        let instants = |k: usize| -> Vec<(CameraView, RobotPose)> {
+            (0..k)
+                .map(|i| {
+                    let t = if k == 1 {
+                        0.5
+                    } else {
+                        i as f64 / (k - 1) as f64
+                    };
+                    (lerp_view(&v0, &v1, t), robot0.lerp(robot1, t))
+                })
+                .collect()
+        };
+        let samples = instants(k_led);
+        let body_samples = instants(k_led.min(MAX_BODY_SAMPLES));
+        let mirror = match (self.cfg.backdrop, self.cfg.lighting) {
+            (Backdrop::Indoor, Lighting::Dark) => Some((scene::ROOM_Z.0 as f64, 0.10)),
+            (Backdrop::Indoor, _) => Some((scene::ROOM_Z.0 as f64, 0.04)),
+            _ => None,
+        };
+
+        // The robot is drawn exactly, per pixel, on a full-resolution canvas over its footprint.
+        let canvas = self
+            .robot
+            .footprint(&samples, self.cfg.exposure_s, mirror.map(|m| m.0))
+            .map(|[x0, y0, x1, y1]| {
+                let (cw, ch) = (x1 - x0, y1 - y0);
+                let mut buf = vec![0.0f32; cw * ch * 3];
+                for (ly, crow) in buf.chunks_exact_mut(cw * 3).enumerate() {
+                    up.row_range(y0 + ly, x0, crow);
+                }
+                let mut c = robot::Canvas {
+                    x0,
+                    y0,
+                    w: cw,
+                    h: ch,
+                    buf,
+                };
+                let led = self.cfg.led_rgb.map(|c| c as f32);
+                let e = (self.cfg.exposure_s / 0.02) as f32;
+                // The ring lights the airframe's underside; it shows most when nothing else does.
+                let under_k = if self.world.is_night() { 0.03 } else { 0.02 } * e;
+                let under = [led[0] * under_k, led[1] * under_k, led[2] * under_k];
+                self.robot
+                    .draw_body(&mut c, &body_samples, self.world.ambient(), under);
+                self.robot.draw_leds(
+                    &mut c,
+                    &samples,
+                    self.cfg.led_rgb,
+                    self.cfg.exposure_s,
+                    mirror,
+                );
+                c
+            });
+
+        let mut out = vec![0u8; w * h * 3];
+        post::finish(
+            &mut out,
+            w,
+            self.cfg.noise_sigma,
+            post::frame_key(self.seed, index, 1),
+            |y, row| {
+                up.row(y, row);
+                if let Some(c) = &canvas {
+                    if y >= c.y0 && y < c.y0 + c.h {
+                        let src = &c.buf[(y - c.y0) * c.w * 3..(y - c.y0 + 1) * c.w * 3];
+                        row[c.x0 * 3..(c.x0 + c.w) * 3].copy_from_slice(src);
+                    }
+                }
+            },
+        );
+        if self.cfg.jpeg_quality > 0 {
+            post::jpeg_round_trip(&mut out, w, h, self.cfg.jpeg_quality);
+        }
+        RgbImage::from_raw(w as u32, h as u32, out).expect("buffer has w·h·3 bytes")
+    }
+
+    /// How far (pixels) the ring's centre and rim move over the exposure.
+    fn led_travel_px(
+        &self,
+        v0: &CameraView,
+        v1: &CameraView,
+        r0: &RobotPose,
+        r1: &RobotPose,
+    ) -> f64 {
+        let rr = self.cfg.ring_diameter_m / 2.0;
+        let mut worst: f64 = 0.0;
+        for p in [[0.0, 0.0, 0.0], [rr, 0.0, 0.0], [0.0, rr, 0.0]] {
+            let at = |v: &CameraView, r: &RobotPose| {
+                let rot = robot::rotation(r);
+                let b = [
+                    r.position[0] + crate::geometry::dot(rot[0], p),
+                    r.position[1] + crate::geometry::dot(rot[1], p),
+                    r.position[2] + crate::geometry::dot(rot[2], p),
+                ];
+                v.project(b)
+            };
+            match (at(v0, r0), at(v1, r1)) {
+                (Some(a), Some(b)) => worst = worst.max((a.0 - b.0).hypot(a.1 - b.1)),
+                (None, None) => {}
+                _ => worst = worst.max(MAX_LED_SAMPLES as f64),
+            }
+        }
+        worst
+    }
+}
+
+#[cfg(test)]
+mod tests;

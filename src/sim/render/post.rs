@@ -1,0 +1,303 @@
+//! Post-processing: background smear along the camera's motion, sensor noise with 8-bit
+//! quantisation, and a JPEG round trip for compression artefacts.
+
+use std::sync::OnceLock;
+
+use rand::RngCore;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+/// Rows per JPEG strip. The image crate encodes 4:4:4 in 8×8 blocks, so strips on multiples of 8
+/// rows give the same blocks as a whole-frame encode and can be compressed in parallel.
+const JPEG_STRIP_ROWS: usize = 64;
+/// Shot-noise variance per 8-bit level of signal, on top of the read noise σ².
+const SHOT_VAR_PER_LEVEL: f32 = 0.03;
+const NOISE_TABLE_BITS: u32 = 12;
+
+/// Smears `buf` along the image displacement (du, dv) with a box of that length: every pixel
+/// averages the pixels on the line segment centred on it. Cost is independent of the length:
+/// the image is sheared so each line becomes a row, box-filtered with running sums, and sheared
+/// back.
+pub(crate) fn motion_blur(buf: &mut [f32], width: usize, height: usize, du: f64, dv: f64) {
+    let horizontal = du.abs() >= dv.abs();
+    let (mlen, nlen, slope, len) = if horizontal {
+        (width, height, dv / du, du.abs())
+    } else {
+        (height, width, du / dv, dv.abs())
+    };
+    let taps = len.round() as usize;
+    if taps < 2 {
+        return;
+    }
+    let shifts: Vec<i64> = (0..mlen)
+        .map(|m| (m as f64 * slope).round() as i64)
+        .collect();
+    let shift = |m: usize| shifts[m];
+    let last = shift(mlen - 1);
+    let smin = last.min(0);
+    let smax = last.max(0);
+    let rows = nlen + (smax - smin) as usize;
+    let pix = |m: usize, n: usize| {
+        if horizontal {
+            n * width + m
+        } else {
+            m * width + n
+        }
+    };
+    let src: &[f32] = buf;
+    // Sheared rows: row r holds the line n = r − smax + shift(m); a fourth channel counts valid
+    // samples so segments that leave the image average what is inside.
+    let mut sheared = vec![0.0f32; rows * mlen * 4];
+    sheared
+        .par_chunks_mut(mlen * 4)
+        .enumerate()
+        .for_each(|(r, row)| {
+            let mut prefix = vec![[0.0f32; 4]; mlen + 1];
+            for m in 0..mlen {
+                let n = r as i64 - smax + shift(m);
+                let mut s = prefix[m];
+                if n >= 0 && (n as usize) < nlen {
+                    let i = pix(m, n as usize) * 3;
+                    s[0] += src[i];
+                    s[1] += src[i + 1];
+                    s[2] += src[i + 2];
+                    s[3] += 1.0;
+                }
+                prefix[m + 1] = s;
+            }
+            let back = taps / 2;
+            for m in 0..mlen {
+                let lo = m.saturating_sub(back);
+                let hi = (m + taps - back).min(mlen);
+                let a = prefix[lo];
+                let b = prefix[hi];
+                let cnt = (b[3] - a[3]).max(1.0);
+                let o = &mut row[m * 4..m * 4 + 4];
+                o[0] = (b[0] - a[0]) / cnt;
+                o[1] = (b[1] - a[1]) / cnt;
+                o[2] = (b[2] - a[2]) / cnt;
+                o[3] = 1.0;
+            }
+        });
+    buf.par_chunks_mut(width * 3)
+        .enumerate()
+        .for_each(|(y, row)| {
+            for x in 0..width {
+                let (m, n) = if horizontal { (x, y) } else { (y, x) };
+                let r = (n as i64 - shift(m) + smax) as usize;
+                let s = &sheared[(r * mlen + m) * 4..(r * mlen + m) * 4 + 3];
+                row[x * 3..x * 3 + 3].copy_from_slice(s);
+            }
+        });
+}
+
+/// Standard normal quantiles at (i + ½)/4096, by numerically integrating the density once: a
+/// table lookup per sample is much cheaper than Box–Muller on two million pixels.
+fn normal_table() -> &'static [f32] {
+    static TABLE: OnceLock<Vec<f32>> = OnceLock::new();
+    TABLE.get_or_init(|| {
+        let n = 1usize << NOISE_TABLE_BITS;
+        let steps = 200_000;
+        let (lo, hi) = (-6.0f64, 6.0f64);
+        let h = (hi - lo) / steps as f64;
+        let pdf = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        let mut table = Vec::with_capacity(n);
+        let mut cdf = 0.0;
+        let mut x = lo;
+        for i in 0..n {
+            let q = (i as f64 + 0.5) / n as f64;
+            while cdf + 0.5 * h * (pdf(x) + pdf(x + h)) < q && x < hi {
+                cdf += 0.5 * h * (pdf(x) + pdf(x + h));
+                x += h;
+            }
+            // Linear within the last step.
+            let step = 0.5 * h * (pdf(x) + pdf(x + h));
+            let frac = if step > 0.0 { (q - cdf) / step } else { 0.0 };
+            table.push((x + frac.clamp(0.0, 1.0) * h) as f32);
+        }
+        table
+    })
+}
+
+/// The per-frame key: a splitmix of (seed, frame index), so frames are independent streams.
+pub(crate) fn frame_key(seed: u64, index: u64, purpose: u64) -> [u8; 32] {
+    let mut s = seed ^ 0x9E37_79B9_7F4A_7C15u64.wrapping_mul(index.wrapping_add(1));
+    s ^= purpose.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    let mut key = [0u8; 32];
+    for chunk in key.chunks_exact_mut(8) {
+        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        chunk.copy_from_slice(&z.to_le_bytes());
+    }
+    key
+}
+
+/// Bilinear reconstruction of the frame from background samples taken every `step` pixels
+/// (sample (i, j) sits at frame coordinates (s·i + s/2, s·j + s/2)).
+pub(crate) struct Upsampler<'a> {
+    src: &'a [f32],
+    cols: usize,
+    rows: usize,
+    /// Per frame column: left sample index and weight of the right one.
+    xs: Vec<(usize, f32)>,
+    step: usize,
+}
+
+impl<'a> Upsampler<'a> {
+    pub(crate) fn new(src: &'a [f32], cols: usize, rows: usize, step: usize, width: usize) -> Self {
+        let xs = (0..width).map(|x| Self::tap(x, step, cols)).collect();
+        Upsampler {
+            src,
+            cols,
+            rows,
+            xs,
+            step,
+        }
+    }
+
+    fn tap(x: usize, step: usize, n: usize) -> (usize, f32) {
+        let g = (x as f32 + 0.5) / step as f32 - 0.5;
+        if g <= 0.0 {
+            return (0, 0.0);
+        }
+        let i = g as usize;
+        if i + 1 >= n {
+            return (n - 1, 0.0);
+        }
+        (i, g - i as f32)
+    }
+
+    /// Fills `out` (one frame row, RGB) with the interpolated background of row `y`.
+    pub(crate) fn row(&self, y: usize, out: &mut [f32]) {
+        self.row_range(y, 0, out);
+    }
+
+    /// Fills `out` with the interpolated background of row `y` from column `x0` on.
+    pub(crate) fn row_range(&self, y: usize, x0: usize, out: &mut [f32]) {
+        let (j, fy) = Self::tap(y, self.step, self.rows);
+        let j1 = (j + 1).min(self.rows - 1);
+        let r0 = &self.src[j * self.cols * 3..(j + 1) * self.cols * 3];
+        let r1 = &self.src[j1 * self.cols * 3..(j1 + 1) * self.cols * 3];
+        for (px, &(i, fx)) in out.chunks_exact_mut(3).zip(&self.xs[x0..]) {
+            let i1 = (i + 1).min(self.cols - 1);
+            for c in 0..3 {
+                let a = r0[i * 3 + c] + (r0[i1 * 3 + c] - r0[i * 3 + c]) * fx;
+                let b = r1[i * 3 + c] + (r1[i1 * 3 + c] - r1[i * 3 + c]) * fx;
+                px[c] = a + (b - a) * fy;
+            }
+        }
+    }
+}
+
+/// Builds each frame row with `row(y, buf)`, adds read + shot noise and quantises to 8 bits.
+/// Row y draws from ChaCha8 stream y of the frame's key, so the bytes do not depend on how rows
+/// are spread over threads. `sigma == 0` gives a noise-free, only quantised image.
+pub(crate) fn finish<F>(out: &mut [u8], width: usize, sigma: f64, key: [u8; 32], row: F)
+where
+    F: Fn(usize, &mut [f32]) + Sync,
+{
+    let table = normal_table();
+    let sigma = sigma.max(0.0) as f32;
+    let var0 = sigma * sigma;
+    // σ per signal level: read noise plus shot noise, looked up instead of a sqrt per sample.
+    let sd: Vec<f32> = (0..256)
+        .map(|v| (var0 + SHOT_VAR_PER_LEVEL * sigma * v as f32).sqrt())
+        .collect();
+    let mask = (1u64 << NOISE_TABLE_BITS) - 1;
+    out.par_chunks_mut(width * 3).enumerate().for_each_init(
+        || vec![0.0f32; width * 3],
+        |scratch, (y, orow)| {
+            row(y, scratch);
+            if sigma == 0.0 {
+                for (o, &v) in orow.iter_mut().zip(scratch.iter()) {
+                    *o = (v + 0.5).clamp(0.0, 255.0) as u8;
+                }
+                return;
+            }
+            let mut rng = ChaCha8Rng::from_seed(key);
+            rng.set_stream(y as u64);
+            let mut bits = 0u64;
+            let mut left = 0u32;
+            for (o, &v) in orow.iter_mut().zip(scratch.iter()) {
+                if left == 0 {
+                    bits = rng.next_u64();
+                    left = 5;
+                }
+                let z = table[(bits & mask) as usize];
+                bits >>= NOISE_TABLE_BITS;
+                left -= 1;
+                let s = sd[v.clamp(0.0, 255.0) as usize];
+                // Truncating a value in [0.5, 255.5] rounds to nearest without a libm call.
+                *o = (v + z * s + 0.5).clamp(0.0, 255.0) as u8;
+            }
+        },
+    );
+}
+
+/// JPEG round trip at `quality` (1–100), strip by strip. A strip that fails to encode or decode
+/// is left uncompressed (cannot happen for in-memory RGB buffers of valid size).
+pub(crate) fn jpeg_round_trip(img: &mut [u8], width: usize, height: usize, quality: u8) {
+    use image::codecs::jpeg::JpegEncoder;
+    use image::ExtendedColorType;
+    let q = quality.clamp(1, 100);
+    img.par_chunks_mut(width * 3 * JPEG_STRIP_ROWS)
+        .for_each(|strip| {
+            let rows = strip.len() / (width * 3);
+            if rows == 0 {
+                return;
+            }
+            let mut bytes = Vec::with_capacity(strip.len() / 8);
+            let enc = JpegEncoder::new_with_quality(&mut bytes, q).encode(
+                strip,
+                width as u32,
+                rows as u32,
+                ExtendedColorType::Rgb8,
+            );
+            if enc.is_err() {
+                return;
+            }
+            if let Ok(dec) = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg) {
+                let rgb = dec.to_rgb8();
+                if rgb.as_raw().len() == strip.len() {
+                    strip.copy_from_slice(rgb.as_raw());
+                }
+            }
+        });
+    let _ = height;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_table_has_unit_variance_and_zero_mean() {
+        let t = normal_table();
+        let n = t.len() as f64;
+        let mean = t.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = t.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        assert!(mean.abs() < 1e-3, "mean {mean}");
+        // Midpoint quantiles slightly under-represent the tails: allow 1 %.
+        assert!((var - 1.0).abs() < 0.01, "variance {var}");
+    }
+
+    #[test]
+    fn motion_blur_spreads_a_dot_along_the_motion() {
+        let (w, h) = (64, 48);
+        let mut buf = vec![0.0f32; w * h * 3];
+        let c = (24 * w + 32) * 3;
+        buf[c] = 100.0;
+        motion_blur(&mut buf, w, h, 10.0, 0.0);
+        // Total light is kept (within the box of 10 taps) and it lies on row 24 only.
+        let row_sum: f32 = (0..w).map(|x| buf[(24 * w + x) * 3]).sum();
+        let all: f32 = buf.iter().step_by(3).sum();
+        assert!((row_sum - 100.0).abs() < 1e-3, "row sum {row_sum}");
+        assert!((all - 100.0).abs() < 1e-3, "total {all}");
+        let lit = (0..w).filter(|&x| buf[(24 * w + x) * 3] > 0.0).count();
+        assert_eq!(lit, 10);
+    }
+}

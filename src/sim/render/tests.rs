@@ -1,0 +1,426 @@
+use super::*;
+use crate::geometry::{self, direction_to_az_el};
+
+fn aimed_view(target: Vec3, hfov_deg: f64, w: u32, h: u32) -> CameraView {
+    let (az, el) = direction_to_az_el(geometry::normalize(target));
+    CameraView {
+        pan: az,
+        tilt: el,
+        hfov: hfov_deg.to_radians(),
+        width: w as f64,
+        height: h as f64,
+    }
+}
+
+/// A clean configuration (no noise, no JPEG, no distractors) at a reduced size for fast tests.
+fn clean(backdrop: Backdrop, lighting: Lighting, w: u32, h: u32) -> SceneConfig {
+    SceneConfig {
+        width: w,
+        height: h,
+        noise_sigma: 0.0,
+        jpeg_quality: 0,
+        distractors: false,
+        ..SceneConfig::for_scene(backdrop, lighting)
+    }
+}
+
+/// Pixels whose green channel saturates: the LED cores and the brightest glow.
+fn saturated_green(img: &RgbImage) -> Vec<(f64, f64)> {
+    img.enumerate_pixels()
+        .filter(|(_, _, p)| p[1] >= 250)
+        .map(|(x, y, _)| (x as f64 + 0.5, y as f64 + 0.5))
+        .collect()
+}
+
+fn mean_level(img: &RgbImage) -> f64 {
+    img.as_raw().iter().map(|&b| b as f64).sum::<f64>() / img.as_raw().len() as f64
+}
+
+fn render_still(r: &Renderer, index: u64, view: &CameraView, pose: &RobotPose) -> RgbImage {
+    r.render(index, view, view, pose, pose)
+}
+
+#[test]
+fn same_inputs_give_identical_bytes_and_seed_changes_them() {
+    let mut cfg = SceneConfig::for_scene(Backdrop::Building, Lighting::Day);
+    cfg.width = 320;
+    cfg.height = 184;
+    let pose = RobotPose::level([9.0, 1.0, 5.0]);
+    let view = aimed_view(pose.position, 30.0, cfg.width, cfg.height);
+    let a = Renderer::new(cfg.clone(), 7);
+    let b = Renderer::new(cfg.clone(), 7);
+    let c = Renderer::new(cfg, 8);
+    let fa = render_still(&a, 3, &view, &pose);
+    let fb = render_still(&b, 3, &view, &pose);
+    let fc = render_still(&c, 3, &view, &pose);
+    assert!(fa.as_raw() == fb.as_raw(), "same seed and inputs differ");
+    let differing = fa
+        .as_raw()
+        .iter()
+        .zip(fc.as_raw())
+        .filter(|(x, y)| x != y)
+        .count();
+    // Noise alone changes most bytes; require at least a tenth.
+    assert!(
+        differing > fa.as_raw().len() / 10,
+        "only {differing} bytes differ between seeds"
+    );
+    // The frame index selects the noise stream.
+    let fd = render_still(&a, 4, &view, &pose);
+    assert!(
+        fa.as_raw() != fd.as_raw(),
+        "frame index does not change noise"
+    );
+}
+
+#[test]
+fn ring_centroid_matches_projection_seen_from_below() {
+    let (w, h) = (960, 540);
+    let r = Renderer::new(clean(Backdrop::Building, Lighting::Day, w, h), 1);
+    // High elevation (≈ 81°): every bead faces the camera about equally and none is hidden, so
+    // the light is symmetric about the ring centre.
+    let pose = RobotPose {
+        yaw: 0.4,
+        ..RobotPose::level([1.2, 0.4, 8.0])
+    };
+    assert_eq!(r.visible_led_count(&pose), r.config().led_count);
+    let view = aimed_view(pose.position, 18.11, w, h);
+    let img = render_still(&r, 0, &view, &pose);
+    let px = saturated_green(&img);
+    assert!(px.len() > 100, "only {} saturated pixels", px.len());
+    let n = px.len() as f64;
+    let cu = px.iter().map(|p| p.0).sum::<f64>() / n;
+    let cv = px.iter().map(|p| p.1).sum::<f64>() / n;
+    let (u, v, _) = view.project(pose.position).unwrap();
+    let err = (cu - u).hypot(cv - v);
+    assert!(
+        err < 2.0,
+        "centroid ({cu:.2}, {cv:.2}) vs projection ({u:.2}, {v:.2}): {err:.2} px"
+    );
+}
+
+#[test]
+fn ring_extent_matches_projected_diameter_on_the_s_path() {
+    let (w, h) = (960, 540);
+    let r = Renderer::new(clean(Backdrop::Building, Lighting::Day, w, h), 2);
+    let pose = RobotPose {
+        roll: 0.05,
+        pitch: -0.08,
+        yaw: 1.0,
+        position: [9.5, -2.0, 7.0],
+    };
+    for hfov in [12.99, 30.67] {
+        let view = aimed_view(pose.position, hfov, w, h);
+        let img = render_still(&r, 0, &view, &pose);
+        let px = saturated_green(&img);
+        let (umin, umax) = px
+            .iter()
+            .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.0), a.1.max(p.0)));
+        let (vmin, vmax) = px
+            .iter()
+            .fold((f64::MAX, f64::MIN), |a, p| (a.0.min(p.1), a.1.max(p.1)));
+        let rho = geometry::norm(pose.position);
+        let expect = r.config().ring_diameter_m * view.focal() / rho;
+        // The major axis of the ellipse is horizontal for a near-level ring (DESIGN.md, §III-F).
+        let got = umax - umin;
+        let rel = (got - expect).abs() / expect;
+        assert!(
+            rel < 0.15,
+            "hfov {hfov}: extent {got:.1} px vs D·f/ρ = {expect:.1} px ({:.0} %)",
+            rel * 100.0
+        );
+        // The box centre sits on the projected ring centre (bead brightness does not bias it).
+        let (u, v, _) = view.project(pose.position).unwrap();
+        let du = (umin + umax) / 2.0 - u;
+        let dv = (vmin + vmax) / 2.0 - v;
+        assert!(
+            du.abs() < 2.0 && dv.abs() < 2.0,
+            "hfov {hfov}: box centre off by ({du:.2}, {dv:.2}) px"
+        );
+    }
+}
+
+#[test]
+fn fewer_leds_visible_from_the_side_than_from_below() {
+    let r = Renderer::new(clean(Backdrop::Outdoor, Lighting::Day, 64, 64), 0);
+    let n = r.config().led_count;
+    let below = r.visible_led_count(&RobotPose::level([0.3, 0.2, 8.0]));
+    let side = r.visible_led_count(&RobotPose::level([8.0, 0.0, 0.5]));
+    let above = r.visible_led_count(&RobotPose::level([6.0, 0.0, -1.0]));
+    assert_eq!(below, n, "from straight below all {n} beads should show");
+    // Legs and the slung battery hide at least four beads from 3.6° elevation.
+    assert!(side + 4 <= below, "side {side} vs below {below}");
+    assert_eq!(
+        above, 0,
+        "seen from above the ring plane no bead emits towards the camera"
+    );
+}
+
+#[test]
+fn dark_scene_is_far_darker_than_day() {
+    let (w, h) = (480, 270);
+    let pose = RobotPose::level([3.0, 0.5, 1.8]);
+    let view = aimed_view(pose.position, 54.0, w, h);
+    let mean_of = |lighting| {
+        let mut cfg = SceneConfig::for_scene(Backdrop::Indoor, lighting);
+        cfg.width = w;
+        cfg.height = h;
+        mean_level(&render_still(&Renderer::new(cfg, 5), 0, &view, &pose))
+    };
+    let dark = mean_of(Lighting::Dark);
+    let mixed = mean_of(Lighting::IndoorMixed);
+    let mut day_cfg = SceneConfig::for_scene(Backdrop::Building, Lighting::Day);
+    day_cfg.width = w;
+    day_cfg.height = h;
+    let bpose = RobotPose::level([9.0, 0.0, 6.0]);
+    let bview = aimed_view(bpose.position, 54.0, w, h);
+    let day = mean_level(&render_still(&Renderer::new(day_cfg, 5), 0, &bview, &bpose));
+    assert!(
+        dark < 0.25 * mixed,
+        "dark {dark:.1} vs indoor mixed {mixed:.1}"
+    );
+    assert!(dark < 0.25 * day, "dark {dark:.1} vs building day {day:.1}");
+    // Low camera brightness (§III-E): the day frame is not washed out.
+    assert!(day > 40.0 && day < 130.0, "day mean {day:.1}");
+}
+
+#[test]
+fn motion_blur_moves_the_light_centroid_by_half_the_travel_and_stretches_it() {
+    let (w, h) = (960, 540);
+    let r = Renderer::new(clean(Backdrop::Building, Lighting::Day, w, h), 3);
+    // 0.06 m in one 20 ms exposure (3 m/s) across the view.
+    let p0 = RobotPose::level([9.0, 0.0, 6.0]);
+    let p1 = RobotPose::level([9.0, -0.06, 6.0]);
+    let view = aimed_view(p0.position, 18.11, w, h);
+    // Green light: weight = green excess over the other channels; extent = clearly green pixels.
+    let measure = |img: &RgbImage| {
+        let (mut sw, mut su) = (0.0, 0.0);
+        let (mut lo, mut hi) = (f64::MAX, f64::MIN);
+        for (x, _, p) in img.enumerate_pixels() {
+            let (g, other) = (p[1] as f64, p[0].max(p[2]) as f64);
+            let u = x as f64 + 0.5;
+            if g - other > 0.0 {
+                sw += g - other;
+                su += (g - other) * u;
+            }
+            if g >= 50.0 && g >= 1.35 * other {
+                lo = lo.min(u);
+                hi = hi.max(u);
+            }
+        }
+        (su / sw, hi - lo)
+    };
+    let (c_still, e_still) = measure(&r.render(0, &view, &view, &p0, &p0));
+    let (c_move, e_move) = measure(&r.render(0, &view, &view, &p0, &p1));
+    let travel = view.project(p1.position).unwrap().0 - view.project(p0.position).unwrap().0;
+    let shift = c_move - c_still;
+    assert!(
+        (shift - travel / 2.0).abs() < 1.0,
+        "centroid moved {shift:.2} px for a travel of {travel:.1} px"
+    );
+    // The streak's dim ends fall under the colour threshold: require most of the travel.
+    let grown = e_move - e_still;
+    assert!(
+        grown > 0.7 * travel && grown < 1.1 * travel,
+        "extent grew {grown:.1} px for a travel of {travel:.1} px"
+    );
+}
+
+#[test]
+fn invalid_configuration_is_rejected_with_the_value() {
+    let base = SceneConfig::for_scene(Backdrop::Outdoor, Lighting::Day);
+    let bad = SceneConfig {
+        led_count: 0,
+        ..base.clone()
+    };
+    let e = Renderer::try_new(bad, 0).unwrap_err();
+    assert_eq!(e, RenderError::LedCount(0));
+    assert!(e.to_string().contains("led_count 0"));
+    let bad = SceneConfig {
+        jpeg_quality: 101,
+        ..base.clone()
+    };
+    assert!(Renderer::try_new(bad, 0)
+        .unwrap_err()
+        .to_string()
+        .contains("101"));
+    let bad = SceneConfig {
+        exposure_s: f64::NAN,
+        ..base
+    };
+    assert!(matches!(
+        Renderer::try_new(bad, 0),
+        Err(RenderError::Exposure(_))
+    ));
+}
+
+/// Process CPU time (user + system) in seconds from /proc (Linux), for timings that a busy shared
+/// machine disturbs less than wall-clock time; None elsewhere.
+fn cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let after = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
+/// Writes example frames to /tmp/render-examples/ and prints per-frame timings.
+/// `cargo test --release --lib sim::render::tests::examples_and_timing -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn examples_and_timing() {
+    use std::time::Instant;
+    let dir = std::path::Path::new("/tmp/render-examples");
+    std::fs::create_dir_all(dir).unwrap();
+    let cases: Vec<(&str, Backdrop, Lighting, RobotPose, f64, f64)> = vec![
+        (
+            "spath_zoom0",
+            Backdrop::Building,
+            Lighting::Day,
+            RobotPose {
+                roll: 0.04,
+                pitch: -0.06,
+                yaw: 0.3,
+                position: [9.5, 2.0, 6.0],
+            },
+            54.0,
+            0.0,
+        ),
+        (
+            "spath_zoom7",
+            Backdrop::Building,
+            Lighting::Day,
+            RobotPose {
+                roll: 0.04,
+                pitch: -0.06,
+                yaw: 0.3,
+                position: [9.5, 2.0, 6.0],
+            },
+            8.59,
+            0.0,
+        ),
+        (
+            "spath_zoom5_high",
+            Backdrop::Building,
+            Lighting::Day,
+            RobotPose::level([10.0, -3.0, 11.5]),
+            18.11,
+            0.0,
+        ),
+        (
+            "spath_zoom3_panning",
+            Backdrop::Building,
+            Lighting::Day,
+            RobotPose::level([9.0, 0.0, 4.0]),
+            30.67,
+            0.6,
+        ),
+        (
+            "indoor_mixed",
+            Backdrop::Indoor,
+            Lighting::IndoorMixed,
+            RobotPose::level([3.0, 1.0, 1.8]),
+            54.0,
+            0.0,
+        ),
+        (
+            "indoor_mixed_zoom4",
+            Backdrop::Indoor,
+            Lighting::IndoorMixed,
+            RobotPose::level([3.5, -1.0, 1.2]),
+            24.21,
+            0.0,
+        ),
+        (
+            "indoor_dark",
+            Backdrop::Indoor,
+            Lighting::Dark,
+            RobotPose::level([3.0, 1.0, 1.8]),
+            54.0,
+            0.0,
+        ),
+        (
+            "outdoor",
+            Backdrop::Outdoor,
+            Lighting::Day,
+            RobotPose::level([20.0, -6.0, 8.8]),
+            30.67,
+            0.0,
+        ),
+        (
+            "outdoor_zoom0",
+            Backdrop::Outdoor,
+            Lighting::Day,
+            RobotPose::level([25.0, 8.0, 8.8]),
+            54.0,
+            0.0,
+        ),
+    ];
+    for (name, backdrop, lighting, pose, hfov, pan_rate) in cases {
+        let cfg = SceneConfig::for_scene(backdrop, lighting);
+        let r = Renderer::new(cfg.clone(), 42);
+        let view = aimed_view(pose.position, hfov, cfg.width, cfg.height);
+        // A camera slewing at `pan_rate` rad/s over the exposure.
+        let view1 = CameraView {
+            pan: view.pan + pan_rate * cfg.exposure_s,
+            ..view
+        };
+        let _ = r.render(0, &view, &view1, &pose, &pose); // warm-up
+        let n = 10;
+        let t = Instant::now();
+        let cpu0 = cpu_seconds();
+        let mut img = None;
+        for i in 0..n {
+            img = Some(r.render(i, &view, &view1, &pose, &pose));
+        }
+        let ms = t.elapsed().as_secs_f64() * 1000.0 / n as f64;
+        let cpu_ms = match (cpu0, cpu_seconds()) {
+            (Some(a), Some(b)) => (b - a) * 1000.0 / n as f64,
+            _ => f64::NAN,
+        };
+        let img = img.unwrap();
+        println!(
+            "{name:22} {:.1} ms/frame wall, {cpu_ms:.1} ms CPU ({} threads), mean level {:.1}, visible LEDs {}",
+            ms,
+            rayon::current_num_threads(),
+            mean_level(&img),
+            r.visible_led_count(&pose)
+        );
+        img.save(dir.join(format!("{name}.png"))).unwrap();
+    }
+}
+
+#[test]
+#[ignore]
+fn stage_timing() {
+    use std::time::Instant;
+    for (b, l, p) in [
+        (Backdrop::Building, Lighting::Day, [9.5, 2.0, 6.0]),
+        (Backdrop::Indoor, Lighting::IndoorMixed, [3.0, 1.0, 1.8]),
+        (Backdrop::Outdoor, Lighting::Day, [20.0, -6.0, 8.8]),
+    ] {
+        let cfg = SceneConfig::for_scene(b, l);
+        let r = Renderer::new(cfg.clone(), 42);
+        let view = aimed_view(p, 54.0, cfg.width, cfg.height);
+        let (w, h) = (cfg.width as usize, cfg.height as usize);
+        let (cols, rows) = (w / BG_STEP, h / BG_STEP);
+        let mut buf = vec![0.0f32; cols * rows * 3];
+        let t = Instant::now();
+        for _ in 0..3 {
+            r.world.render(&view, &mut buf, cols, rows, BG_STEP);
+        }
+        let bg = t.elapsed().as_secs_f64() / 3.0 * 1e3;
+        let mut out = vec![0u8; w * h * 3];
+        let t = Instant::now();
+        let up = post::Upsampler::new(&buf, cols, rows, BG_STEP, w);
+        post::finish(&mut out, w, 3.0, [1; 32], |y, row| up.row(y, row));
+        let noise = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        post::jpeg_round_trip(&mut out, w, h, 85);
+        let jpeg = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        post::motion_blur(&mut buf, cols, rows, 15.0, 2.5);
+        let blur = t.elapsed().as_secs_f64() * 1e3;
+        println!("{b:?}: bg {bg:.1} ms, jpeg {jpeg:.1} ms, upsample+noise {noise:.1} ms, blur(30 px) {blur:.1} ms");
+    }
+}
