@@ -9,4 +9,5 @@ pub mod estimate;
 pub mod geometry;
 pub mod ptz;
 pub mod sim;
+pub mod synth;
 pub mod types;
