@@ -180,7 +180,12 @@ mod tests {
 
     #[test]
     fn spherical_cartesian_round_trip() {
-        for &(rho, az, el) in &[(1.0, 0.0, 0.0), (12.5, 1.2, 0.7), (3.0, -2.9, -0.4), (40.0, 3.0, 1.5)] {
+        for &(rho, az, el) in &[
+            (1.0, 0.0, 0.0),
+            (12.5, 1.2, 0.7),
+            (3.0, -2.9, -0.4),
+            (40.0, 3.0, 1.5),
+        ] {
             let p = spherical_to_cartesian(rho, az, el);
             let (r2, a2, e2) = cartesian_to_spherical(p);
             assert!((r2 - rho).abs() < 1e-12 * rho.max(1.0));
@@ -203,7 +208,10 @@ mod tests {
         for &(u, w) in &[(10.0, 20.0), (1900.0, 1000.0), (960.0, 3.0), (500.0, 700.0)] {
             let p = scale(v.pixel_ray(u, w), 7.0);
             let (u2, w2, depth) = v.project(p).unwrap();
-            assert!((u2 - u).abs() < 1e-9 && (w2 - w).abs() < 1e-9, "{u},{w} -> {u2},{w2}");
+            assert!(
+                (u2 - u).abs() < 1e-9 && (w2 - w).abs() < 1e-9,
+                "{u},{w} -> {u2},{w2}"
+            );
             assert!(depth > 0.0);
         }
     }

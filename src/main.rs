@@ -21,7 +21,11 @@ const EXIT_CANTCREAT: u8 = 73;
 const EXIT_USAGE: u8 = 2;
 
 #[derive(Parser)]
-#[command(name = "ptzloc", version, about = "One ground PTZ camera as a 3D localisation system for a robot carrying a circular LED ring")]
+#[command(
+    name = "ptzloc",
+    version,
+    about = "One ground PTZ camera as a 3D localisation system for a robot carrying a circular LED ring"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -34,6 +38,34 @@ enum Command {
     /// Run a detector on image files (an image of at most 448 px a side is one ROI; a larger one is
     /// searched with the sliding window).
     Detect(DetectArgs),
+    /// Write a synthetic training set (§III-C): images/NNNNNN.png and labels.jsonl.
+    Synth(SynthArgs),
+}
+
+#[derive(clap::Args)]
+struct SynthArgs {
+    /// Output folder (created if missing).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Number of images; half of them contain the ring.
+    #[arg(long, default_value_t = 9000)]
+    count: usize,
+    /// Seed; the same seed gives the same set on any machine and thread count.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Image side in pixels (the paper's 299).
+    #[arg(long, default_value_t = 299)]
+    size: u32,
+    /// A folder of photos to use as backgrounds (searched recursively for JPEG/PNG); procedural
+    /// backgrounds when absent.
+    #[arg(long, value_name = "DIR")]
+    backgrounds: Option<PathBuf>,
+    /// Fraction of images with the ring.
+    #[arg(long, default_value_t = 0.5)]
+    present_fraction: f64,
+    /// No progress on stderr.
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -111,6 +143,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Sim(a) => sim(a),
         Command::Detect(a) => detect(a),
+        Command::Synth(a) => synth(a),
     }
 }
 
@@ -153,7 +186,10 @@ fn sim(a: SimArgs) -> ExitCode {
         let pct = done * 100 / total;
         if !quiet && pct / 10 != last_pct / 10 {
             last_pct = pct;
-            eprint!("\rsimulating {}: {done}/{total} frames ({pct} %)", scenario.name);
+            eprint!(
+                "\rsimulating {}: {done}/{total} frames ({pct} %)",
+                scenario.name
+            );
             if done == total {
                 eprintln!();
             }
@@ -241,8 +277,58 @@ fn detect(a: DetectArgs) -> ExitCode {
         let _ = writeln!(out, "{line}");
     }
     if failures > 0 {
-        eprintln!("ptzloc: error: {failures} of {} file(s) could not be read", a.images.len());
+        eprintln!(
+            "ptzloc: error: {failures} of {} file(s) could not be read",
+            a.images.len()
+        );
         return ExitCode::from(EXIT_FAILURE);
     }
     ExitCode::SUCCESS
+}
+
+fn synth(a: SynthArgs) -> ExitCode {
+    use ptzloc::synth::{generate, SynthError, SynthOptions};
+    let opts = SynthOptions {
+        out: a.out.clone(),
+        count: a.count,
+        seed: a.seed,
+        size: a.size,
+        backgrounds: a.backgrounds.clone(),
+        present_fraction: a.present_fraction,
+    };
+    let quiet = a.quiet;
+    let mut last = usize::MAX;
+    let result = generate(&opts, move |done, total| {
+        let pct = done * 100 / total.max(1);
+        if !quiet && (pct != last || done == total) {
+            last = pct;
+            eprint!("\rsynth: {done}/{total} images ({pct} %)");
+            if done == total {
+                eprintln!();
+            }
+        }
+    });
+    match result {
+        Ok(s) => {
+            if !quiet {
+                eprintln!(
+                    "wrote {} images ({} with the ring, {} background photos) and {}",
+                    s.written,
+                    s.with_ring,
+                    s.backgrounds_used,
+                    s.labels.display()
+                );
+            }
+            ExitCode::SUCCESS
+        }
+        Err(
+            e @ (SynthError::Count(_) | SynthError::Size { .. } | SynthError::PresentFraction(_)),
+        ) => fail(EXIT_USAGE, e),
+        Err(
+            e @ (SynthError::ReadBackgrounds { .. }
+            | SynthError::NoBackgrounds { .. }
+            | SynthError::DecodeBackground { .. }),
+        ) => fail(EXIT_NOINPUT, e),
+        Err(e) => fail(EXIT_CANTCREAT, e),
+    }
 }

@@ -88,6 +88,8 @@ pub struct PtzPose {
     pub pan_rad: f64,
     pub tilt_rad: f64,
     pub zoom_state: u8,
+    /// Zoom position in units of zoom states, fractional while the zoom moves.
+    pub zoom_pos: f64,
 }
 
 /// One video frame as the pipeline sees it: pixels, the capture (exposure) time on the monotonic

@@ -33,8 +33,16 @@ fn bad_trajectory_files_name_file_line_and_field() {
     let dir = TempDir::new("cli-bad-csv");
     let cases = [
         ("empty.csv", "", "empty"),
-        ("field.csv", "t_s,x_m,y_m,z_m\n0,9,0,3\n0.5,9,oops,3\n", ":3: field 'y_m'"),
-        ("nan.csv", "t_s,x_m,y_m,z_m\n0,9,0,3\n0.5,9,inf,3\n", "finite"),
+        (
+            "field.csv",
+            "t_s,x_m,y_m,z_m\n0,9,0,3\n0.5,9,oops,3\n",
+            ":3: field 'y_m'",
+        ),
+        (
+            "nan.csv",
+            "t_s,x_m,y_m,z_m\n0,9,0,3\n0.5,9,inf,3\n",
+            "finite",
+        ),
         ("header.csv", "time,x,y,z\n0,9,0,3\n", "header"),
         ("order.csv", "t_s,x_m,y_m,z_m\n0,9,0,3\n0,9,0,3\n", "t_s"),
     ];
@@ -76,7 +84,9 @@ fn detect_reports_each_file_and_fails_at_the_end_for_bad_ones() {
         .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
         .collect();
     assert_eq!(lines.len(), 3);
-    assert!(lines[0]["error"].is_string() && lines[0]["file"].as_str().unwrap().ends_with("junk.png"));
+    assert!(
+        lines[0]["error"].is_string() && lines[0]["file"].as_str().unwrap().ends_with("junk.png")
+    );
     assert_eq!(lines[1]["present"], false);
     assert!(lines[2]["error"].is_string());
     assert!(stderr(&o).contains("2 of 3"));

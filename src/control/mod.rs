@@ -1,7 +1,7 @@
 //! Active PTZ control (§III-E): where to look for the marker in the next frame (the ROI, or the
 //! sliding-window search when it is lost), the zoom rule and the pan/tilt rule.
 
-use crate::geometry::{self, CameraView, Vec3};
+use crate::geometry::{CameraView, Vec3};
 use crate::ptz::{PtzCommand, ZoomTable};
 use crate::types::{Detection, PtzPose, Roi};
 use serde::{Deserialize, Serialize};
@@ -183,7 +183,12 @@ pub fn zoom_step(diameter_px: f64, roi_px: f64, p: &ControllerParams) -> i32 {
 
 /// The pan/tilt rule of Eq. (3) for angular offsets (θp, θt): θ/s per control step, sent as a
 /// rate (θ/s per frame period); zero inside the dead band.
-pub fn pan_tilt_rates(theta_p: f64, theta_t: f64, frame_period_s: f64, p: &ControllerParams) -> (f64, f64) {
+pub fn pan_tilt_rates(
+    theta_p: f64,
+    theta_t: f64,
+    frame_period_s: f64,
+    p: &ControllerParams,
+) -> (f64, f64) {
     let db = p.dead_band_deg.to_radians();
     let rate = |theta: f64| {
         if theta.abs() > db {
@@ -211,7 +216,12 @@ pub struct Controller {
 }
 
 impl Controller {
-    pub fn new(params: ControllerParams, zoom_table: ZoomTable, width: u32, height: u32) -> Result<Self, ControlError> {
+    pub fn new(
+        params: ControllerParams,
+        zoom_table: ZoomTable,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, ControlError> {
         params.validate()?;
         Ok(Controller {
             params,
@@ -239,7 +249,7 @@ impl Controller {
         CameraView {
             pan: pose.pan_rad,
             tilt: pose.tilt_rad,
-            hfov: self.zoom_table.hfov(pose.zoom_state),
+            hfov: self.zoom_table.hfov_at(pose.zoom_pos),
             width: self.width as f64,
             height: self.height as f64,
         }
@@ -280,7 +290,13 @@ impl Controller {
 
     /// Updates with a frame's outcome (detection in full-frame pixels, the frame's pose and time)
     /// and returns the commands to send.
-    pub fn update(&mut self, t: f64, detection: Option<&Detection>, pose: &PtzPose, frame_period_s: f64) -> Vec<PtzCommand> {
+    pub fn update(
+        &mut self,
+        t: f64,
+        detection: Option<&Detection>,
+        pose: &PtzPose,
+        frame_period_s: f64,
+    ) -> Vec<PtzCommand> {
         let mut cmds = Vec::new();
         if !self.started {
             cmds.extend(self.start());
@@ -316,13 +332,17 @@ impl Controller {
                 if t - self.last_zoom_check >= p.zoom_interval_s {
                     self.last_zoom_check = t;
                     let step = zoom_step(e.diameter(), p.roi_px as f64, &p);
-                    let next = (self.zoom_state as i32 + step).clamp(0, self.zoom_table.max_state() as i32) as u8;
+                    let next = (self.zoom_state as i32 + step)
+                        .clamp(0, self.zoom_table.max_state() as i32)
+                        as u8;
                     let keeps_in_view = step <= 0 || {
                         // The marker's offset grows by the ratio of tan(HFOV/2) when zooming in.
-                        let k = (self.zoom_table.hfov(self.zoom_state) / 2.0).tan() / (self.zoom_table.hfov(next) / 2.0).tan();
+                        let k = (self.zoom_table.hfov(self.zoom_state) / 2.0).tan()
+                            / (self.zoom_table.hfov(next) / 2.0).tan();
                         let du = (e.u - self.width as f64 / 2.0).abs() * k + e.a * k;
                         let dv = (e.v - self.height as f64 / 2.0).abs() * k + e.a * k;
-                        du < p.zoom_in_margin * self.width as f64 / 2.0 && dv < p.zoom_in_margin * self.height as f64 / 2.0
+                        du < p.zoom_in_margin * self.width as f64 / 2.0
+                            && dv < p.zoom_in_margin * self.height as f64 / 2.0
                     };
                     if next != self.zoom_state && keeps_in_view {
                         self.zoom_state = next;
@@ -331,7 +351,10 @@ impl Controller {
                 }
             }
             None => {
-                let since = self.last_seen.map(|(_, ts)| t - ts).unwrap_or(f64::INFINITY);
+                let since = self
+                    .last_seen
+                    .map(|(_, ts)| t - ts)
+                    .unwrap_or(f64::INFINITY);
                 if self.mode == Mode::Track && since > p.lost_after_s {
                     self.mode = Mode::Search;
                     self.last_zoom_check = t;
@@ -341,7 +364,9 @@ impl Controller {
                         cmds.push(PtzCommand::Stop);
                         self.last_rates = Some((0.0, 0.0));
                     }
-                    if self.zoom_state > 0 && t - self.last_zoom_check >= p.search_zoom_out_interval_s {
+                    if self.zoom_state > 0
+                        && t - self.last_zoom_check >= p.search_zoom_out_interval_s
+                    {
                         self.last_zoom_check = t;
                         self.zoom_state -= 1;
                         cmds.push(PtzCommand::Zoom {
@@ -371,11 +396,6 @@ impl Controller {
     }
 }
 
-#[allow(dead_code)]
-fn _assert_geometry_used() -> f64 {
-    geometry::focal_px(1.0, 1.0)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -383,7 +403,13 @@ mod tests {
 
     fn det(u: f64, v: f64, a: f64) -> Detection {
         Detection {
-            ellipse: Ellipse { u, v, a, b: a * 0.8, phi: 0.0 },
+            ellipse: Ellipse {
+                u,
+                v,
+                a,
+                b: a * 0.8,
+                phi: 0.0,
+            },
             score: 1.0,
         }
     }
@@ -393,6 +419,7 @@ mod tests {
             pan_rad: 0.0,
             tilt_rad: 0.3,
             zoom_state: z,
+            zoom_pos: z as f64,
         }
     }
 
@@ -410,7 +437,9 @@ mod tests {
         assert_eq!(w[1].x - w[0].x, 398);
         for px in (0..1920).step_by(37) {
             for py in (0..1080).step_by(41) {
-                assert!(w.iter().any(|r| px >= r.x && px < r.x + r.w && py >= r.y && py < r.y + r.h));
+                assert!(w
+                    .iter()
+                    .any(|r| px >= r.x && px < r.x + r.w && py >= r.y && py < r.y + r.h));
             }
         }
     }
@@ -440,7 +469,12 @@ mod tests {
         let mut zooms = Vec::new();
         for k in 0..50 {
             let t = k as f64 * 0.08;
-            let cmds = c.update(t, Some(&det(960.0, 540.0, 20.0)), &pose(c.zoom_state()), 0.08);
+            let cmds = c.update(
+                t,
+                Some(&det(960.0, 540.0, 20.0)),
+                &pose(c.zoom_state()),
+                0.08,
+            );
             for cmd in cmds {
                 if let PtzCommand::Zoom { state } = cmd {
                     if state > 0 {
@@ -461,7 +495,10 @@ mod tests {
         let mut c = ctl();
         c.update(0.0, Some(&det(960.0, 540.0, 20.0)), &pose(0), 0.08);
         let cmds = c.update(1.5, Some(&det(1800.0, 540.0, 20.0)), &pose(0), 0.08);
-        assert!(!cmds.iter().any(|c| matches!(c, PtzCommand::Zoom { .. })), "{cmds:?}");
+        assert!(
+            !cmds.iter().any(|c| matches!(c, PtzCommand::Zoom { .. })),
+            "{cmds:?}"
+        );
     }
 
     #[test]
@@ -469,7 +506,12 @@ mod tests {
         let mut c = ctl();
         let mut t = 0.0;
         for _ in 0..40 {
-            c.update(t, Some(&det(1200.0, 540.0, 20.0)), &pose(c.zoom_state()), 0.08);
+            c.update(
+                t,
+                Some(&det(1200.0, 540.0, 20.0)),
+                &pose(c.zoom_state()),
+                0.08,
+            );
             t += 0.08;
         }
         assert_eq!(c.mode(), Mode::Track);
@@ -502,6 +544,9 @@ mod tests {
         let roi = c.plan(&p1)[0];
         let cx = roi.x as f64 + roi.w as f64 / 2.0;
         let f = crate::geometry::focal_px(54f64.to_radians(), 1920.0);
-        assert!(cx > 960.0 + 0.8 * f * 5f64.to_radians().tan(), "roi centre {cx}");
+        assert!(
+            cx > 960.0 + 0.8 * f * 5f64.to_radians().tan(),
+            "roi centre {cx}"
+        );
     }
 }

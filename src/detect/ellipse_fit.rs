@@ -91,7 +91,7 @@ pub fn fit_ellipse_direct(points: &[[f64; 2]]) -> Option<Ellipse> {
             }
             let ma = matvec3(&m, &a1);
             let err = (a1[0] * ma[0] + a1[1] * ma[1] + a1[2] * ma[2]) / cond;
-            if best.map_or(true, |(_, e)| err < e) {
+            if best.is_none_or(|(_, e)| err < e) {
                 best = Some((a1, err));
             }
         }

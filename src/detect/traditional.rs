@@ -356,7 +356,7 @@ impl Detector for TraditionalDetector {
                 pts.extend_from_slice(&comps[m].contour);
             }
             if let Some(s) = self.evaluate(&pts, &mask, w, h) {
-                if best.map_or(true, |b| s.score > b.score) {
+                if best.is_none_or(|b| s.score > b.score) {
                     best = Some(s);
                 }
             }

@@ -49,6 +49,18 @@ pub enum DirectionModel {
     Additive,
 }
 
+/// Where the HFOV of a frame comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HfovSource {
+    /// The zoom table interpolated at the zoom position the camera reports for the frame's
+    /// exposure time (ours: the zoom's real motion, no lag).
+    ReportedPosition,
+    /// The table's HFOV of the reported zoom state through a 3rd-order Butterworth at 0.6 Hz, the
+    /// paper's way of bridging a zoom transition (§III-F).
+    StateFiltered,
+}
+
 /// Parameters of the localiser, the paper's values by default.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LocaliserParams {
@@ -70,6 +82,7 @@ pub struct LocaliserParams {
     /// σmin of Eq. (6), m.
     pub sigma_min: f64,
     pub direction: DirectionModel,
+    pub hfov_source: HfovSource,
     /// Pixel noise of the ellipse centre, for the angular part of the covariance.
     pub centre_sigma_px: f64,
     /// Noise of the semi-major axis, for ρ's variance where the filter gives none.
@@ -93,6 +106,7 @@ impl LocaliserParams {
             lambda: 15.0,
             sigma_min: 0.5,
             direction: DirectionModel::Rotation,
+            hfov_source: HfovSource::ReportedPosition,
             centre_sigma_px: 1.0,
             size_sigma_px: 1.0,
             reset_after_s: 2.0,
@@ -157,8 +171,12 @@ impl Localiser {
         })
     }
 
-    fn make_filter(p: &LocaliserParams, kind: RangeFilter, seed: u64) -> Result<Filter, EstimateError> {
-        let pf = |rule| Filter::Particle(ParticleFilter::new(p.pf.clone(), rule, seed));
+    fn make_filter(
+        p: &LocaliserParams,
+        kind: RangeFilter,
+        seed: u64,
+    ) -> Result<Filter, EstimateError> {
+        let pf = |rule| Filter::Particle(ParticleFilter::new(p.pf, rule, seed));
         Ok(match kind {
             RangeFilter::None => Filter::None,
             RangeFilter::Butterworth => Filter::Butterworth(LowPass::new(
@@ -192,10 +210,19 @@ impl Localiser {
     /// Feeds one processed frame: its exposure time, its pose, and the detection (full-frame px)
     /// if there was one. Returns an estimate when there was a measurement.
     pub fn update(&mut self, t: f64, pose: &PtzPose, det: Option<&Detection>) -> Option<Estimate> {
-        let dt = self.last_t.map(|t0| t - t0).unwrap_or(1.0 / self.p.nominal_rate_hz);
+        let dt = self
+            .last_t
+            .map(|t0| t - t0)
+            .unwrap_or(1.0 / self.p.nominal_rate_hz);
         self.last_t = Some(t);
         // HFOV runs every frame, so a zoom change is smoothed whether or not the marker was seen.
-        let hfov = self.hfov_lp.step(self.p.zoom_table.hfov(pose.zoom_state), dt);
+        let filtered = self
+            .hfov_lp
+            .step(self.p.zoom_table.hfov(pose.zoom_state), dt);
+        let hfov = match self.p.hfov_source {
+            HfovSource::StateFiltered => filtered,
+            HfovSource::ReportedPosition => self.p.zoom_table.hfov_at(pose.zoom_pos),
+        };
         self.hfov = Some(hfov);
         let det = det?;
         if self
@@ -224,7 +251,12 @@ impl Localiser {
         };
         let az = geometry::wrap_pi(self.az_lp.step(az_raw, dt_meas));
         let el = self.el_lp.step(el_raw, dt_meas);
-        let rho_meas = range_from_size(self.p.marker_diameter_m, self.p.width_px, e.diameter(), hfov);
+        let rho_meas = range_from_size(
+            self.p.marker_diameter_m,
+            self.p.width_px,
+            e.diameter(),
+            hfov,
+        );
         let size_var = (rho_meas * self.p.size_sigma_px / e.a.max(1.0)).powi(2);
         let (rho, rho_var) = match &mut self.filter {
             Filter::None => (rho_meas, size_var),

@@ -40,6 +40,8 @@ pub struct PtzReport {
     pub pan_rad: f64,
     pub tilt_rad: f64,
     pub zoom_state: u8,
+    /// The zoom position the camera reports, in units of zoom states (fractional while zooming).
+    pub zoom_pos: f64,
 }
 
 /// A pan/tilt/zoom camera. Real ones speak a protocol; the simulated one models latency and limits.
@@ -76,6 +78,21 @@ impl ZoomTable {
     pub fn hfov(&self, state: u8) -> f64 {
         self.hfov_rad[(state as usize).min(self.hfov_rad.len() - 1)]
     }
+
+    /// HFOV at a fractional zoom position between calibrated states. The focal length moves
+    /// smoothly with the zoom, so interpolate log tan(HFOV/2) (log focal length).
+    pub fn hfov_at(&self, zoom_pos: f64) -> f64 {
+        let t = &self.hfov_rad;
+        if t.len() == 1 || !zoom_pos.is_finite() {
+            return t[0];
+        }
+        let z = zoom_pos.clamp(0.0, (t.len() - 1) as f64);
+        let i = (z.floor() as usize).min(t.len() - 2);
+        let k = z - i as f64;
+        let l0 = (t[i] / 2.0).tan().ln();
+        let l1 = (t[i + 1] / 2.0).tan().ln();
+        2.0 * (l0 + k * (l1 - l0)).exp().atan()
+    }
 }
 
 impl Default for ZoomTable {
@@ -94,6 +111,7 @@ pub fn interpolate_pose(reports: &[PtzReport], t: f64) -> Option<crate::types::P
         pan_rad: r.pan_rad,
         tilt_rad: r.tilt_rad,
         zoom_state: r.zoom_state,
+        zoom_pos: r.zoom_pos,
     };
     if t <= first.t_s {
         return Some(pose(first));
@@ -109,6 +127,7 @@ pub fn interpolate_pose(reports: &[PtzReport], t: f64) -> Option<crate::types::P
         pan_rad: r0.pan_rad + k * crate::geometry::wrap_pi(r1.pan_rad - r0.pan_rad),
         tilt_rad: r0.tilt_rad + k * (r1.tilt_rad - r0.tilt_rad),
         zoom_state: r0.zoom_state,
+        zoom_pos: r0.zoom_pos + k * (r1.zoom_pos - r0.zoom_pos),
     })
 }
 
@@ -137,7 +156,11 @@ impl PoseHistory {
             return;
         }
         self.reports.push_back(r);
-        while self.reports.front().is_some_and(|f| f.t_s < r.t_s - self.keep_s) {
+        while self
+            .reports
+            .front()
+            .is_some_and(|f| f.t_s < r.t_s - self.keep_s)
+        {
             self.reports.pop_front();
         }
     }
@@ -157,9 +180,11 @@ impl PoseHistory {
                 let dt = (t - last.t_s).min(self.max_extrapolation_s);
                 let k = dt / span;
                 return Some(crate::types::PtzPose {
-                    pan_rad: last.pan_rad + k * crate::geometry::wrap_pi(last.pan_rad - prev.pan_rad),
+                    pan_rad: last.pan_rad
+                        + k * crate::geometry::wrap_pi(last.pan_rad - prev.pan_rad),
                     tilt_rad: last.tilt_rad + k * (last.tilt_rad - prev.tilt_rad),
                     zoom_state: last.zoom_state,
+                    zoom_pos: last.zoom_pos,
                 });
             }
         }
@@ -183,6 +208,7 @@ mod tests {
             pan_rad: pan,
             tilt_rad: 0.5 * pan,
             zoom_state: 1,
+            zoom_pos: 1.0,
         }
     }
 

@@ -90,14 +90,7 @@ const HISTORY_S: f64 = 3.0;
 
 impl Inner {
     fn hfov_at(&self, zoom_pos: f64) -> f64 {
-        // Focal length moves smoothly between calibrated states: interpolate log tan(HFOV/2).
-        let table = &self.p.zoom_table.hfov_rad;
-        let z = zoom_pos.clamp(0.0, (table.len() - 1) as f64);
-        let i = (z.floor() as usize).min(table.len() - 2);
-        let k = z - i as f64;
-        let l0 = (table[i] / 2.0).tan().ln();
-        let l1 = (table[i + 1] / 2.0).tan().ln();
-        2.0 * (l0 + k * (l1 - l0)).exp().atan()
+        self.p.zoom_table.hfov_at(zoom_pos)
     }
 
     fn snapshot(&self) -> HeadState {
@@ -319,6 +312,7 @@ impl PtzCamera for VirtualPtz {
             pan_rad: s.pan_rad,
             tilt_rad: s.tilt_rad,
             zoom_state: s.zoom_pos.round() as u8,
+            zoom_pos: s.zoom_pos,
         })
     }
 }
@@ -345,11 +339,19 @@ mod tests {
         })
         .unwrap();
         clock.set(0.12);
-        assert_eq!(ptz.true_state_at(0.12).pan_rad, 0.0, "moved before the 130 ms latency");
+        assert_eq!(
+            ptz.true_state_at(0.12).pan_rad,
+            0.0,
+            "moved before the 130 ms latency"
+        );
         clock.set(1.0);
         let s = ptz.true_state_at(1.0);
         // After latency and the acceleration ramp the head has covered most of 0.5·0.87 rad.
-        assert!(s.pan_rad > 0.35 && s.pan_rad < 0.5 * 0.87 + 1e-3, "pan {}", s.pan_rad);
+        assert!(
+            s.pan_rad > 0.35 && s.pan_rad < 0.5 * 0.87 + 1e-3,
+            "pan {}",
+            s.pan_rad
+        );
     }
 
     #[test]
@@ -368,7 +370,11 @@ mod tests {
         let step = 0.02f64.to_radians();
         assert!(((b.pan_rad / step) - (b.pan_rad / step).round()).abs() < 1e-6);
         // Tilt stops at its lower limit of −30°.
-        assert!((b.tilt_rad + 30f64.to_radians()).abs() < 1e-3, "tilt {}", b.tilt_rad);
+        assert!(
+            (b.tilt_rad + 30f64.to_radians()).abs() < 1e-3,
+            "tilt {}",
+            b.tilt_rad
+        );
     }
 
     #[test]

@@ -11,7 +11,10 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum OutError {
     #[error("cannot write {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("cannot draw {path}: {problem}")]
     Plot { path: PathBuf, problem: String },
 }
@@ -52,12 +55,20 @@ pub fn write_all(dir: &Path, run: &SimRun, report: &Report) -> Result<Vec<PathBu
                 fr.windows
             );
             match fr.pose {
-                Some(p) => line.push_str(&format!(",{:.6},{:.6},{}", p.pan_rad, p.tilt_rad, p.zoom_state)),
+                Some(p) => line.push_str(&format!(
+                    ",{:.6},{:.6},{}",
+                    p.pan_rad, p.tilt_rad, p.zoom_state
+                )),
                 None => line.push_str(",,,"),
             }
             line.push_str(&format!(
                 ",{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}",
-                fr.true_pan_rad, fr.true_tilt_rad, fr.true_hfov_rad, fr.truth_m[0], fr.truth_m[1], fr.truth_m[2]
+                fr.true_pan_rad,
+                fr.true_tilt_rad,
+                fr.true_hfov_rad,
+                fr.truth_m[0],
+                fr.truth_m[1],
+                fr.truth_m[2]
             ));
             match fr.truth_px {
                 Some((u, v, d)) => line.push_str(&format!(",{u:.2},{v:.2},{d:.2}")),

@@ -17,7 +17,11 @@ static FONT: Once = Once::new();
 /// system font library is needed (they are absent from an aarch64 sysroot).
 fn register_font() {
     FONT.call_once(|| {
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
     });
 }
 
@@ -29,7 +33,8 @@ fn plot_err(path: &Path) -> impl Fn(String) -> OutError + '_ {
 }
 
 fn save(path: &Path, buf: Vec<u8>) -> Result<(), OutError> {
-    let img = image::RgbImage::from_raw(W, H, buf).ok_or_else(|| plot_err(path)("buffer size".into()))?;
+    let img =
+        image::RgbImage::from_raw(W, H, buf).ok_or_else(|| plot_err(path)("buffer size".into()))?;
     img.save(path).map_err(|e| plot_err(path)(e.to_string()))
 }
 
@@ -75,9 +80,14 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
             let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| plot_err(&p)(e.to_string()))?;
             let panels = root.split_evenly((1, 2));
-            let views: [(usize, usize, &str, &str); 2] = [(0, 1, "x (m)", "y (m)"), (1, 2, "y (m)", "z (m)")];
+            let views: [(usize, usize, &str, &str); 2] =
+                [(0, 1, "x (m)", "y (m)"), (1, 2, "y (m)", "z (m)")];
             for (area, (ia, ib, la, lb)) in panels.iter().zip(views) {
-                let truth: Vec<(f64, f64)> = run.frames.iter().map(|f| (f.truth_m[ia], f.truth_m[ib])).collect();
+                let truth: Vec<(f64, f64)> = run
+                    .frames
+                    .iter()
+                    .map(|f| (f.truth_m[ia], f.truth_m[ib]))
+                    .collect();
                 let est: Vec<(f64, f64)> = run
                     .frames
                     .iter()
@@ -87,7 +97,10 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
                 let xr = bounds(truth.iter().chain(est.iter()).map(|q| q.0));
                 let yr = bounds(truth.iter().chain(est.iter()).map(|q| q.1));
                 let mut chart = ChartBuilder::on(area)
-                    .caption(format!("{}: {} vs {}", run.scenario, lb, la), ("sans-serif", 22))
+                    .caption(
+                        format!("{}: {} vs {}", run.scenario, lb, la),
+                        ("sans-serif", 22),
+                    )
                     .margin(15)
                     .x_label_area_size(40)
                     .y_label_area_size(55)
@@ -131,11 +144,18 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
             let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
             root.fill(&WHITE).map_err(|e| plot_err(&p)(e.to_string()))?;
             let t_end = run.frames.last().map(|f| f.t_s).unwrap_or(1.0).max(0.1);
-            let truth: Vec<(f64, f64)> = run.frames.iter().map(|f| (f.t_s, geometry::norm(f.truth_m))).collect();
+            let truth: Vec<(f64, f64)> = run
+                .frames
+                .iter()
+                .map(|f| (f.t_s, geometry::norm(f.truth_m)))
+                .collect();
             let yr = bounds(truth.iter().map(|q| q.1));
             let yr = (yr.0 - 0.3 * (yr.1 - yr.0), yr.1 + 0.3 * (yr.1 - yr.0));
             let mut chart = ChartBuilder::on(&root)
-                .caption(format!("{}: range ρ over time", run.scenario), ("sans-serif", 24))
+                .caption(
+                    format!("{}: range ρ over time", run.scenario),
+                    ("sans-serif", 24),
+                )
                 .margin(15)
                 .x_label_area_size(40)
                 .y_label_area_size(60)
@@ -156,7 +176,11 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
                 let pts: Vec<(f64, f64)> = run
                     .frames
                     .iter()
-                    .filter_map(|f| f.estimates[i].as_ref().map(|e| (f.t_s, e.rho_m.clamp(yr.0, yr.1))))
+                    .filter_map(|f| {
+                        f.estimates[i]
+                            .as_ref()
+                            .map(|e| (f.t_s, e.rho_m.clamp(yr.0, yr.1)))
+                    })
                     .collect();
                 let c = PALETTE[i % PALETTE.len()];
                 chart
@@ -191,9 +215,12 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
                     run.frames
                         .iter()
                         .filter_map(|f| {
-                            f.estimates[i]
-                                .as_ref()
-                                .map(|e| (f.t_s, geometry::norm(geometry::sub(e.position_m, f.truth_m))))
+                            f.estimates[i].as_ref().map(|e| {
+                                (
+                                    f.t_s,
+                                    geometry::norm(geometry::sub(e.position_m, f.truth_m)),
+                                )
+                            })
                         })
                         .collect()
                 })
@@ -201,7 +228,10 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
             // Outliers of a struggling chain would flatten the others: cap the axis at 3 m.
             let ymax = bounds(series.iter().flatten().map(|q| q.1)).1.min(3.0);
             let mut chart = ChartBuilder::on(&root)
-                .caption(format!("{}: 3D error over time", run.scenario), ("sans-serif", 24))
+                .caption(
+                    format!("{}: 3D error over time", run.scenario),
+                    ("sans-serif", 24),
+                )
                 .margin(15)
                 .x_label_area_size(40)
                 .y_label_area_size(60)

@@ -73,14 +73,23 @@ fn median(v: &mut [f64]) -> Option<f64> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }
 
 fn rmse(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt())
 }
 
-fn detection_report(name: &str, frames: &[FrameRecord], size: (f64, f64), pick: impl Fn(&FrameRecord) -> Option<crate::types::Detection>) -> DetectionReport {
+fn detection_report(
+    name: &str,
+    frames: &[FrameRecord],
+    size: (f64, f64),
+    pick: impl Fn(&FrameRecord) -> Option<crate::types::Detection>,
+) -> DetectionReport {
     let mut in_view = 0;
     let mut hit = 0;
     let mut false_det = 0;
@@ -172,10 +181,20 @@ impl Report {
         }
         let mut pipe: Vec<f64> = processed.iter().map(|f| f.pipeline_wall_s * 1e3).collect();
         let render: Vec<f64> = processed.iter().map(|f| f.render_wall_s * 1e3).collect();
-        let mean = |v: &[f64]| if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 };
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                0.0
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
         let pipe_mean = mean(&pipe);
         pipe.sort_by(f64::total_cmp);
-        let p95 = pipe.get((pipe.len() as f64 * 0.95) as usize).or(pipe.last()).copied().unwrap_or(0.0);
+        let p95 = pipe
+            .get((pipe.len() as f64 * 0.95) as usize)
+            .or(pipe.last())
+            .copied()
+            .unwrap_or(0.0);
         let detector = o.detector.name().to_string();
         let size = (o.width as f64, o.height as f64);
         Report {
@@ -196,7 +215,11 @@ impl Report {
                 losses,
                 reacquisition_mean_s: (!reacq.is_empty()).then(|| mean(&reacq)),
                 reacquisitions_s: reacq,
-                time_tracking_fraction: if processed.is_empty() { 0.0 } else { tracking as f64 / processed.len() as f64 },
+                time_tracking_fraction: if processed.is_empty() {
+                    0.0
+                } else {
+                    tracking as f64 / processed.len() as f64
+                },
             },
             rows,
             timing: TimingReport {
@@ -213,14 +236,21 @@ impl Report {
     pub fn to_text(&self) -> String {
         use std::fmt::Write;
         let mut s = String::new();
-        let f = |x: Option<f64>| x.map(|v| format!("{v:8.3}")).unwrap_or_else(|| "       —".into());
+        let f = |x: Option<f64>| {
+            x.map(|v| format!("{v:8.3}"))
+                .unwrap_or_else(|| "       —".into())
+        };
         let _ = writeln!(
             s,
             "ptzloc sim — scenario {} · seed {} · {:.1} fps · {:.1} s simulated · detector {}",
             self.scenario, self.seed, self.fps, self.simulated_s, self.detector
         );
         let _ = writeln!(s);
-        let _ = writeln!(s, "{:<26} {:>8} {:>8} {:>8} {:>8} {:>6}", "chain", "ρ med m", "ρ RMSE", "3D med", "3D RMSE", "n");
+        let _ = writeln!(
+            s,
+            "{:<26} {:>8} {:>8} {:>8} {:>8} {:>6}",
+            "chain", "ρ med m", "ρ RMSE", "3D med", "3D RMSE", "n"
+        );
         let _ = writeln!(s, "{}", "-".repeat(70));
         for r in &self.rows {
             let _ = writeln!(
@@ -236,7 +266,10 @@ impl Report {
         }
         let _ = writeln!(s);
         let d = &self.detection;
-        let pct = |x: Option<f64>| x.map(|v| format!("{:.1} %", 100.0 * v)).unwrap_or_else(|| "—".into());
+        let pct = |x: Option<f64>| {
+            x.map(|v| format!("{:.1} %", 100.0 * v))
+                .unwrap_or_else(|| "—".into())
+        };
         let _ = writeln!(
             s,
             "detection ({}): {} of {} frames with the ring in view ({}), {} false, median |a| error {} px",
@@ -258,12 +291,19 @@ impl Report {
                 d.false_detections
             );
         }
-        let _ = writeln!(s, "frames: {} processed of {} delivered", self.frames_processed, self.frames_delivered);
+        let _ = writeln!(
+            s,
+            "frames: {} processed of {} delivered",
+            self.frames_processed, self.frames_delivered
+        );
         let _ = writeln!(
             s,
             "lock: lost {} time(s), reacquired in {} (mean), tracking {:.1} % of processed frames",
             self.lock.losses,
-            self.lock.reacquisition_mean_s.map(|v| format!("{v:.2} s")).unwrap_or_else(|| "—".into()),
+            self.lock
+                .reacquisition_mean_s
+                .map(|v| format!("{v:.2} s"))
+                .unwrap_or_else(|| "—".into()),
             100.0 * self.lock.time_tracking_fraction
         );
         let t = &self.timing;

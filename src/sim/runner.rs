@@ -12,7 +12,9 @@ use crate::clock::{Clock, ManualClock};
 use crate::control::{Controller, ControllerParams, Mode};
 use crate::detect::traditional::{TraditionalDetector, TraditionalParams};
 use crate::detect::Detector;
-use crate::estimate::localiser::{DirectionModel, Estimate, Localiser, LocaliserParams, RangeFilter};
+use crate::estimate::localiser::{
+    DirectionModel, Estimate, HfovSource, Localiser, LocaliserParams, RangeFilter,
+};
 use crate::geometry::{self, CameraView, Vec3};
 use crate::ptz::virtual_ptz::{VirtualPtz, VirtualPtzParams};
 use crate::ptz::{PoseHistory, PtzCamera, ZoomTable};
@@ -101,15 +103,24 @@ impl Default for SimOptions {
 }
 
 /// The processing chains every run computes on the same detections.
-pub fn report_rows() -> Vec<(&'static str, RangeFilter, DirectionModel)> {
+/// Rows other than the last use the product's geometry (rotated ray, HFOV from the reported zoom
+/// position); the paper-faithful row uses Eq. (7)'s additive angles and the paper's HFOV smoothing.
+pub fn report_rows() -> Vec<(&'static str, RangeFilter, DirectionModel, HfovSource)> {
+    use DirectionModel::{Additive, Rotation};
+    use HfovSource::{ReportedPosition as Rep, StateFiltered};
     vec![
-        ("no filter", RangeFilter::None, DirectionModel::Rotation),
-        ("BW 1 Hz", RangeFilter::Butterworth, DirectionModel::Rotation),
-        ("PF σ=0.5", RangeFilter::ParticleFixed(0.5), DirectionModel::Rotation),
-        ("PF σ=3.0", RangeFilter::ParticleFixed(3.0), DirectionModel::Rotation),
-        ("APF |φ|", RangeFilter::Apf, DirectionModel::Rotation),
-        ("APF |φ|·ecc", RangeFilter::ApfEccentric, DirectionModel::Rotation),
-        ("APF |φ|, Eq. (7) angles", RangeFilter::Apf, DirectionModel::Additive),
+        ("no filter", RangeFilter::None, Rotation, Rep),
+        ("BW 1 Hz", RangeFilter::Butterworth, Rotation, Rep),
+        ("PF σ=0.5", RangeFilter::ParticleFixed(0.5), Rotation, Rep),
+        ("PF σ=3.0", RangeFilter::ParticleFixed(3.0), Rotation, Rep),
+        ("APF |φ|", RangeFilter::Apf, Rotation, Rep),
+        ("APF |φ|·ecc", RangeFilter::ApfEccentric, Rotation, Rep),
+        (
+            "APF |φ|, paper geometry",
+            RangeFilter::Apf,
+            Additive,
+            StateFiltered,
+        ),
     ]
 }
 
@@ -181,7 +192,11 @@ fn robot_pose(s: &Scenario, t: f64) -> RobotPose {
 }
 
 /// Runs a scenario; `progress(done, total)` is called after each frame.
-pub fn run(scenario: &Scenario, o: &SimOptions, mut progress: impl FnMut(u64, u64)) -> Result<SimRun, SimError> {
+pub fn run(
+    scenario: &Scenario,
+    o: &SimOptions,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<SimRun, SimError> {
     if !(o.fps.is_finite() && o.fps > 0.0 && o.fps <= 120.0) {
         return Err(SimError::Option {
             name: "fps",
@@ -211,7 +226,8 @@ pub fn run(scenario: &Scenario, o: &SimOptions, mut progress: impl FnMut(u64, u6
     let zoom_table: ZoomTable = ptz_params.zoom_table.clone();
     let head = VirtualPtz::new(ptz_params, Arc::new(clock.clone()));
     let mut camera: Box<dyn PtzCamera> = Box::new(head.clone());
-    let mut controller = Controller::new(o.controller.clone(), zoom_table.clone(), o.width, o.height)?;
+    let mut controller =
+        Controller::new(o.controller.clone(), zoom_table.clone(), o.width, o.height)?;
     let mut scene = SceneConfig::for_scene(scenario.backdrop, scenario.lighting);
     scene.width = o.width;
     scene.height = o.height;
@@ -227,10 +243,15 @@ pub fn run(scenario: &Scenario, o: &SimOptions, mut progress: impl FnMut(u64, u6
     lp.zoom_table = zoom_table.clone();
     let rows = report_rows();
     let mut chains = Vec::new();
-    for (k, (_, filter, dir)) in rows.iter().enumerate() {
+    for (k, (_, filter, dir, hfov)) in rows.iter().enumerate() {
         let mut p = lp.clone();
         p.direction = *dir;
-        chains.push(Localiser::new(p, *filter, o.seed.wrapping_add(k as u64 * 7919))?);
+        p.hfov_source = *hfov;
+        chains.push(Localiser::new(
+            p,
+            *filter,
+            o.seed.wrapping_add(k as u64 * 7919),
+        )?);
     }
     let mut baseline = Localiser::new(lp.clone(), RangeFilter::Butterworth, o.seed)?;
     let mut history = PoseHistory::new(3.0, 0.1);
@@ -302,7 +323,9 @@ pub fn run(scenario: &Scenario, o: &SimOptions, mut progress: impl FnMut(u64, u6
         rec.true_pan_rad = hm.pan_rad;
         rec.true_tilt_rad = hm.tilt_rad;
         rec.true_hfov_rad = hm.hfov_rad;
-        rec.truth_px = vm.project(truth).map(|(u, v, depth)| (u, v, ring_m * vm.focal() / depth.max(1e-6)));
+        rec.truth_px = vm
+            .project(truth)
+            .map(|(u, v, depth)| (u, v, ring_m * vm.focal() / depth.max(1e-6)));
         let r0 = robot_pose(scenario, t_traj - exposure / 2.0);
         let r1 = robot_pose(scenario, t_traj + exposure / 2.0);
         let tr = Instant::now();
@@ -315,10 +338,13 @@ pub fn run(scenario: &Scenario, o: &SimOptions, mut progress: impl FnMut(u64, u6
             pan_rad: 0.0,
             tilt_rad: 0.0,
             zoom_state: 0,
+            zoom_pos: 0.0,
         });
         let rois = controller.plan(&pose);
         let detection = detect_in_rois(detector.as_mut(), &image, &rois);
-        let shadow_detection = shadow.as_mut().and_then(|s| detect_in_rois(s.as_mut(), &image, &rois));
+        let shadow_detection = shadow
+            .as_mut()
+            .and_then(|s| detect_in_rois(s.as_mut(), &image, &rois));
         let cost = o.cost_per_frame_s + o.cost_per_window_s * rois.len() as f64;
         busy_until = start + cost;
         clock.set(busy_until);
@@ -363,4 +389,3 @@ pub fn run(scenario: &Scenario, o: &SimOptions, mut progress: impl FnMut(u64, u6
         saved_frames: saved,
     })
 }
-

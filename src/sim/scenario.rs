@@ -16,7 +16,9 @@ const DT: f64 = 0.01;
 /// Errors reading or choosing a trajectory.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
-    #[error("unknown scenario '{0}': choose one of s-path, indoor-square, indoor-dark, outdoor-square")]
+    #[error(
+        "unknown scenario '{0}': choose one of s-path, indoor-square, indoor-dark, outdoor-square"
+    )]
     UnknownScenario(String),
     #[error("cannot read trajectory {path}: {source}")]
     Io {
@@ -79,13 +81,19 @@ impl Trajectory {
         let i = s.partition_point(|p| p.t_s <= t);
         let (a, b) = (&s[i - 1], &s[i]);
         let k = (t - a.t_s) / (b.t_s - a.t_s);
-        geometry::add(a.position, geometry::scale(geometry::sub(b.position, a.position), k))
+        geometry::add(
+            a.position,
+            geometry::scale(geometry::sub(b.position, a.position), k),
+        )
     }
 
     /// Velocity by central difference over `h` seconds.
     pub fn velocity(&self, t: f64) -> Vec3 {
         let h = 0.1;
-        geometry::scale(geometry::sub(self.position(t + h), self.position(t - h)), 0.5 / h)
+        geometry::scale(
+            geometry::sub(self.position(t + h), self.position(t - h)),
+            0.5 / h,
+        )
     }
 
     /// Attitude (roll, pitch, yaw) at `t`: from the samples when given, else the tilt a
@@ -95,7 +103,10 @@ impl Trajectory {
         if s[0].attitude.is_some() {
             let i = s.partition_point(|p| p.t_s <= t).clamp(1, s.len() - 1);
             let (a, b) = (&s[i - 1], &s[i]);
-            let (aa, ba) = (a.attitude.unwrap_or([0.0; 3]), b.attitude.unwrap_or([0.0; 3]));
+            let (aa, ba) = (
+                a.attitude.unwrap_or([0.0; 3]),
+                b.attitude.unwrap_or([0.0; 3]),
+            );
             let k = ((t - a.t_s) / (b.t_s - a.t_s)).clamp(0.0, 1.0);
             return [0, 1, 2].map(|j| aa[j] + k * geometry::wrap_pi(ba[j] - aa[j]));
         }
@@ -166,7 +177,9 @@ struct PathBuilder {
 
 impl PathBuilder {
     fn new(start: Vec3) -> Self {
-        PathBuilder { points: vec![start] }
+        PathBuilder {
+            points: vec![start],
+        }
     }
 
     fn line_to(mut self, p: Vec3, step: f64) -> Self {
@@ -175,7 +188,8 @@ impl PathBuilder {
         let n = (d / step).ceil().max(1.0) as usize;
         for i in 1..=n {
             let k = i as f64 / n as f64;
-            self.points.push(geometry::add(a, geometry::scale(geometry::sub(p, a), k)));
+            self.points
+                .push(geometry::add(a, geometry::scale(geometry::sub(p, a), k)));
         }
         self
     }
@@ -188,7 +202,8 @@ impl PathBuilder {
         let n = ((std::f64::consts::PI * r) / step).ceil() as usize;
         for i in 1..=n {
             let th = -std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * i as f64 / n as f64;
-            self.points.push([c[0], c[1] + side * r * th.cos(), c[2] + r * th.sin()]);
+            self.points
+                .push([c[0], c[1] + side * r * th.cos(), c[2] + r * th.sin()]);
         }
         self
     }
@@ -205,8 +220,15 @@ impl PathBuilder {
         let at = |s: f64| -> Vec3 {
             let i = cum.partition_point(|&c| c <= s).clamp(1, pts.len() - 1);
             let seg = cum[i] - cum[i - 1];
-            let k = if seg > 0.0 { ((s - cum[i - 1]) / seg).clamp(0.0, 1.0) } else { 0.0 };
-            geometry::add(pts[i - 1], geometry::scale(geometry::sub(pts[i], pts[i - 1]), k))
+            let k = if seg > 0.0 {
+                ((s - cum[i - 1]) / seg).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            geometry::add(
+                pts[i - 1],
+                geometry::scale(geometry::sub(pts[i], pts[i - 1]), k),
+            )
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_7a11);
         let waves: Vec<(f64, f64, [f64; 3])> = (0..3)
@@ -232,7 +254,9 @@ impl PathBuilder {
         let ramp = 2.0;
         while s < total {
             let v_nominal = speed(s);
-            let ease = ((t - hover_s) / ramp).clamp(0.0, 1.0).min(((total - s) / (0.5 * v_nominal * ramp)).clamp(0.05, 1.0));
+            let ease = ((t - hover_s) / ramp)
+                .clamp(0.0, 1.0)
+                .min(((total - s) / (0.5 * v_nominal * ramp)).clamp(0.05, 1.0));
             let v = v_nominal * ease.max(if t >= hover_s { 0.05 } else { 0.0 });
             samples.push(PoseSample {
                 t_s: t,
@@ -267,7 +291,12 @@ fn s_path(seed: u64) -> Trajectory {
         .line_to([x, 5.5, 7.5], step)
         .half_turn_up(3.0, 1.0, step)
         .line_to([x, -5.5, 10.5], step)
-        .fly(|s| 1.0 + 0.45 * (std::f64::consts::TAU * s / 13.0).sin(), 2.0, 0.25, seed)
+        .fly(
+            |s| 1.0 + 0.45 * (std::f64::consts::TAU * s / 13.0).sin(),
+            2.0,
+            0.25,
+            seed,
+        )
 }
 
 /// §IV-C (a), (b): manual flight around a square inside a 4×4×3.5 m space.
@@ -281,7 +310,12 @@ fn indoor_square(seed: u64) -> Trajectory {
             .line_to([2.2, 1.7, 1.7], step)
             .line_to([2.2, -1.7, 1.4], step);
     }
-    b.fly(|s| 0.6 + 0.15 * (std::f64::consts::TAU * s / 5.0).sin(), 2.0, 0.08, seed)
+    b.fly(
+        |s| 0.6 + 0.15 * (std::f64::consts::TAU * s / 5.0).sin(),
+        2.0,
+        0.08,
+        seed,
+    )
 }
 
 /// §IV-C (c): one 20×20 m square at about 10 m height by waypoint navigation.
@@ -304,7 +338,15 @@ fn outdoor_square(seed: u64) -> Trajectory {
         )
 }
 
-const CSV_COLUMNS: [&str; 7] = ["t_s", "x_m", "y_m", "z_m", "roll_rad", "pitch_rad", "yaw_rad"];
+const CSV_COLUMNS: [&str; 7] = [
+    "t_s",
+    "x_m",
+    "y_m",
+    "z_m",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+];
 
 /// Reads `t_s,x_m,y_m,z_m[,roll_rad,pitch_rad,yaw_rad]` (header required) in the camera base frame.
 pub fn read_csv(path: &Path) -> Result<Trajectory, ScenarioError> {
@@ -323,13 +365,18 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Trajectory, ScenarioError> {
         field: field.to_string(),
         problem,
     };
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
     let (hline, header) = lines.next().ok_or_else(|| ScenarioError::File {
         path: path.to_path_buf(),
         problem: "the file is empty; expected a header t_s,x_m,y_m,z_m[,roll_rad,pitch_rad,yaw_rad] and at least two rows".into(),
     })?;
     let names: Vec<&str> = header.split(',').map(str::trim).collect();
-    if !(names.len() == 4 || names.len() == 7) || names.iter().zip(CSV_COLUMNS).any(|(a, b)| *a != b) {
+    if !(names.len() == 4 || names.len() == 7)
+        || names.iter().zip(CSV_COLUMNS).any(|(a, b)| *a != b)
+    {
         return Err(field_err(
             hline + 1,
             "header",
@@ -342,15 +389,23 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Trajectory, ScenarioError> {
         let lineno = i + 1;
         let cells: Vec<&str> = line.split(',').map(str::trim).collect();
         if cells.len() != ncol {
-            return Err(field_err(lineno, "row", format!("has {} fields, the header has {}", cells.len(), ncol)));
+            return Err(field_err(
+                lineno,
+                "row",
+                format!("has {} fields, the header has {}", cells.len(), ncol),
+            ));
         }
         let mut vals = [0.0; 7];
         for (j, cell) in cells.iter().enumerate() {
-            let v: f64 = cell
-                .parse()
-                .map_err(|_| field_err(lineno, CSV_COLUMNS[j], format!("'{cell}' is not a number")))?;
+            let v: f64 = cell.parse().map_err(|_| {
+                field_err(lineno, CSV_COLUMNS[j], format!("'{cell}' is not a number"))
+            })?;
             if !v.is_finite() {
-                return Err(field_err(lineno, CSV_COLUMNS[j], format!("'{cell}' is not a finite number")));
+                return Err(field_err(
+                    lineno,
+                    CSV_COLUMNS[j],
+                    format!("'{cell}' is not a finite number"),
+                ));
             }
             vals[j] = v;
         }
@@ -359,7 +414,10 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Trajectory, ScenarioError> {
                 return Err(field_err(
                     lineno,
                     "t_s",
-                    format!("time {} does not increase (previous row: {})", vals[0], prev.t_s),
+                    format!(
+                        "time {} does not increase (previous row: {})",
+                        vals[0], prev.t_s
+                    ),
                 ));
             }
         }
@@ -372,7 +430,10 @@ pub fn parse_csv(text: &str, path: &Path) -> Result<Trajectory, ScenarioError> {
     if samples.len() < 2 {
         return Err(ScenarioError::File {
             path: path.to_path_buf(),
-            problem: format!("has {} data row(s); a trajectory needs at least two", samples.len()),
+            problem: format!(
+                "has {} data row(s); a trajectory needs at least two",
+                samples.len()
+            ),
         });
     }
     Ok(Trajectory { samples })
@@ -399,7 +460,12 @@ mod tests {
         let p90 = speeds[speeds.len() * 9 / 10];
         assert!(p10 > 0.4 && p90 < 1.7, "speeds p10 {p10} p90 {p90}");
         let o = Scenario::builtin("outdoor-square", 1).unwrap();
-        let z: Vec<f64> = o.trajectory.samples().iter().map(|p| p.position[2]).collect();
+        let z: Vec<f64> = o
+            .trajectory
+            .samples()
+            .iter()
+            .map(|p| p.position[2])
+            .collect();
         assert!(z.iter().all(|&z| (9.5..10.5).contains(&z)));
         assert!(Scenario::builtin("nope", 1).is_err());
     }
@@ -426,17 +492,30 @@ mod tests {
         let p = Path::new("traj.csv");
         let e = parse_csv("", p).unwrap_err().to_string();
         assert!(e.contains("traj.csv") && e.contains("empty"), "{e}");
-        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n0.1,1,zz,3\n", p).unwrap_err().to_string();
-        assert!(e.contains("traj.csv:3") && e.contains("y_m") && e.contains("zz"), "{e}");
-        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n0.1,1,NaN,3\n", p).unwrap_err().to_string();
+        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n0.1,1,zz,3\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("traj.csv:3") && e.contains("y_m") && e.contains("zz"),
+            "{e}"
+        );
+        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n0.1,1,NaN,3\n", p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("finite"), "{e}");
-        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n0,1,2,3\n", p).unwrap_err().to_string();
+        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n0,1,2,3\n", p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("t_s") && e.contains("increase"), "{e}");
         let e = parse_csv("t,x,y,z\n0,1,2,3\n", p).unwrap_err().to_string();
         assert!(e.contains("header"), "{e}");
-        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n", p).unwrap_err().to_string();
+        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n", p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("at least two"), "{e}");
-        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n1,1,2\n", p).unwrap_err().to_string();
+        let e = parse_csv("t_s,x_m,y_m,z_m\n0,1,2,3\n1,1,2\n", p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains(":3") && e.contains("3 fields"), "{e}");
         let ok = parse_csv("# comment\nt_s,x_m,y_m,z_m\n0,1,2,3\n1,2,2,3\n", p).unwrap();
         assert!((ok.position(0.5)[0] - 1.5).abs() < 1e-12);

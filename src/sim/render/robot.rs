@@ -559,7 +559,7 @@ impl Robot {
             if let Some((t, nz)) = p.intersect(o, d, 0.0, tmax) {
                 match p.shape {
                     Shape::Disc { alpha, .. } => {
-                        if prop.map_or(true, |q| t < q.t) {
+                        if prop.is_none_or(|q| t < q.t) {
                             prop = Some(Hit {
                                 t,
                                 rgb: p.rgb,

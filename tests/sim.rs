@@ -1,0 +1,130 @@
+//! The simulator end to end: determinism for a seed, a short run that must localise, CSV
+//! trajectories and the report's outputs.
+
+mod util;
+use ptzloc::sim::report::Report;
+use ptzloc::sim::runner::{self, SimOptions};
+use ptzloc::sim::scenario::Scenario;
+use util::*;
+
+fn run(name: &str, frames: u64, seed: u64) -> Report {
+    let s = Scenario::builtin(name, seed).unwrap();
+    let o = SimOptions {
+        frames: Some(frames),
+        seed,
+        ..SimOptions::default()
+    };
+    Report::from_run(&runner::run(&s, &o, |_, _| {}).unwrap())
+}
+
+fn without_timing(mut r: Report) -> Report {
+    r.timing = ptzloc::sim::report::TimingReport {
+        pipeline_ms_mean: 0.0,
+        pipeline_ms_p95: 0.0,
+        pipeline_ms_max: 0.0,
+        pipeline_fraction_of_period: 0.0,
+        render_ms_mean: 0.0,
+    };
+    r
+}
+
+#[test]
+fn a_run_is_deterministic_for_its_seed() {
+    let a = without_timing(run("s-path", 40, 7));
+    let b = without_timing(run("s-path", 40, 7));
+    assert_eq!(a, b);
+    assert!(a.frames_processed > 30, "{a:?}");
+}
+
+/// 200 frames (16 s) of the S path with the traditional detector. The bound: at about 10 m the
+/// controller holds the ring at 2a ≈ 112–261 px of the ROI, so a detector error of ~2 px in a is
+/// 2–4 % of ρ, 0.2–0.4 m; 0.6 m on the median leaves room for the zoom-0 start while a wrong sign,
+/// axis or unit in the geometry gives errors of metres.
+#[test]
+fn a_short_s_path_run_localises() {
+    let r = run("s-path", 200, 1);
+    let row = |name: &str| r.rows.iter().find(|row| row.name == name).unwrap().clone();
+    let apf = row("APF |φ|·ecc");
+    assert!(apf.estimates > 100, "{r:?}");
+    let med = apf.err3d_median_m.unwrap();
+    assert!(med < 0.6, "3D median error {med} m");
+    assert!(r.detection.rate.unwrap() > 0.6, "{:?}", r.detection);
+    assert!(r.lock.time_tracking_fraction > 0.7, "{:?}", r.lock);
+}
+
+#[test]
+fn csv_trajectory_runs_and_json_has_the_documented_keys() {
+    let dir = TempDir::new("sim-csv");
+    let mut csv = String::from("t_s,x_m,y_m,z_m\n");
+    for i in 0..=40 {
+        let t = i as f64 * 0.25;
+        csv.push_str(&format!(
+            "{t},{},{},{}\n",
+            9.0,
+            -1.0 + 0.1 * t,
+            3.0 + 0.05 * t
+        ));
+    }
+    let p = dir.file("path.csv", &csv);
+    let out = dir.path().join("out");
+    let o = ptzloc(&[
+        "sim",
+        "--trajectory",
+        p.to_str().unwrap(),
+        "--frames",
+        "25",
+        "--json",
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("one JSON document");
+    for key in [
+        "scenario",
+        "seed",
+        "fps",
+        "detector",
+        "output_filter",
+        "frames_delivered",
+        "frames_processed",
+        "simulated_s",
+        "detection",
+        "shadow_detection",
+        "lock",
+        "rows",
+        "timing",
+    ] {
+        assert!(v.get(key).is_some(), "missing key {key}");
+    }
+    assert_eq!(v["frames_delivered"], 25);
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 8);
+    for key in [
+        "name",
+        "estimates",
+        "rho_median_m",
+        "rho_rmse_m",
+        "err3d_median_m",
+        "err3d_rmse_m",
+    ] {
+        assert!(rows[0].get(key).is_some(), "rows[] lacks {key}");
+    }
+    for f in [
+        "frames.csv",
+        "estimates.jsonl",
+        "report.json",
+        "report.txt",
+        "path.png",
+        "range.png",
+        "error.png",
+    ] {
+        let meta = std::fs::metadata(out.join(f)).unwrap_or_else(|_| panic!("{f} missing"));
+        assert!(meta.len() > 0, "{f} is empty");
+    }
+    let csv_lines = std::fs::read_to_string(out.join("frames.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert_eq!(csv_lines, 26, "header + one row per delivered frame");
+}
