@@ -76,6 +76,12 @@ struct DetectArgs {
     /// The detector to run.
     #[arg(long, value_enum, default_value = "traditional")]
     detector: DetectorArg,
+    /// The CNN's ONNX model (default: $PTZLOC_MODEL, beside the binary, /usr/share/ptzloc, models/).
+    #[arg(long, value_name = "FILE.onnx")]
+    model: Option<PathBuf>,
+    /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
+    #[arg(long)]
+    no_refine: bool,
     /// One JSON object per line: {"file","present","score","u","v","a","b","phi"} or {"file","error"}.
     #[arg(long)]
     json: bool,
@@ -83,6 +89,8 @@ struct DetectArgs {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum DetectorArg {
+    /// The MobileNetV2 ellipse CNN (models/ellipse_cnn.onnx) with sub-pixel refinement.
+    Cnn,
     /// Colour threshold → contours → direct least-squares ellipse fit (the paper's baseline).
     Traditional,
 }
@@ -109,9 +117,15 @@ struct SimArgs {
     /// A trajectory CSV instead: t_s,x_m,y_m,z_m[,roll_rad,pitch_rad,yaw_rad] in the camera base frame.
     #[arg(long, value_name = "FILE.csv")]
     trajectory: Option<PathBuf>,
-    /// The detector that drives the loop.
+    /// The detector that drives the loop (the CNN, when chosen, has the traditional one in shadow).
     #[arg(long, value_enum, default_value = "traditional")]
     detector: DetectorArg,
+    /// The CNN's ONNX model (default: $PTZLOC_MODEL, beside the binary, /usr/share/ptzloc, models/).
+    #[arg(long, value_name = "FILE.onnx")]
+    model: Option<PathBuf>,
+    /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
+    #[arg(long)]
+    no_refine: bool,
     /// The filter that feeds outputs (the report always shows every chain).
     #[arg(long, value_enum, default_value = "apf")]
     filter: FilterArg,
@@ -169,7 +183,9 @@ fn sim(a: SimArgs) -> ExitCode {
         frames: a.frames,
         detector: match a.detector {
             DetectorArg::Traditional => DetectorChoice::Traditional,
+            DetectorArg::Cnn => DetectorChoice::Cnn,
         },
+        cnn: cnn_params(a.model.clone(), a.no_refine),
         output_filter: match a.filter {
             FilterArg::Apf => RangeFilter::ApfEccentric,
             FilterArg::ApfPaper => RangeFilter::Apf,
@@ -198,6 +214,9 @@ fn sim(a: SimArgs) -> ExitCode {
     let run = match run {
         Ok(r) => r,
         Err(e @ SimError::Option { .. }) => return fail(EXIT_USAGE, e),
+        Err(e @ SimError::Detect(ptzloc::detect::DetectError::Model { .. })) => {
+            return fail(EXIT_NOINPUT, e)
+        }
         Err(e) => return fail(EXIT_FAILURE, e),
     };
     let report = Report::from_run(&run);
@@ -231,6 +250,12 @@ fn detect(a: DetectArgs) -> ExitCode {
             Ok(d) => Box::new(d),
             Err(e) => return fail(EXIT_FAILURE, e),
         },
+        DetectorArg::Cnn => {
+            match ptzloc::detect::cnn::CnnDetector::new(cnn_params(a.model.clone(), a.no_refine)) {
+                Ok(d) => Box::new(d),
+                Err(e) => return fail(EXIT_NOINPUT, e),
+            }
+        }
     };
     let cp = ControllerParams::default();
     let mut failures = 0;
@@ -330,5 +355,13 @@ fn synth(a: SynthArgs) -> ExitCode {
             | SynthError::DecodeBackground { .. }),
         ) => fail(EXIT_NOINPUT, e),
         Err(e) => fail(EXIT_CANTCREAT, e),
+    }
+}
+
+fn cnn_params(model: Option<PathBuf>, no_refine: bool) -> ptzloc::detect::cnn::CnnParams {
+    ptzloc::detect::cnn::CnnParams {
+        model,
+        refine: !no_refine,
+        ..Default::default()
     }
 }

@@ -1,6 +1,8 @@
 //! Marker detection (§III-D): an ellipse (u, v, a, b, φ) and a presence score from an ROI.
 
+pub mod cnn;
 pub mod ellipse_fit;
+pub mod refine;
 pub mod traditional;
 
 use crate::types::{Detection, RgbImage};
@@ -14,6 +16,8 @@ pub enum DetectError {
         value: String,
         allowed: &'static str,
     },
+    #[error("model {path}: {problem}")]
+    Model { path: String, problem: String },
 }
 
 /// A detector sees pixels only: it gets one ROI image and answers in that image's pixels.
@@ -22,4 +26,8 @@ pub trait Detector: Send {
     fn name(&self) -> &'static str;
     /// Finds the marker in `roi`, or `None` when it is not there.
     fn detect(&mut self, roi: &RgbImage) -> Option<Detection>;
+    /// For detectors with a refinement step: the answer of the last `detect` before refinement.
+    fn unrefined(&self) -> Option<Detection> {
+        None
+    }
 }

@@ -302,7 +302,7 @@ impl PtzCamera for VirtualPtz {
             return Err(PtzError::Timeout { timeout_ms: 500 });
         }
         g.queries += 1;
-        if g.faults.garble_every > 0 && g.queries % g.faults.garble_every == 0 {
+        if g.faults.garble_every > 0 && g.queries.is_multiple_of(g.faults.garble_every) {
             return Err(PtzError::Garbled("simulated garbage reply".into()));
         }
         let t = now - g.p.report_delay_s;

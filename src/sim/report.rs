@@ -29,6 +29,8 @@ pub struct DetectionReport {
     pub false_detections: usize,
     /// Median |a − a_true| over correct detections, pixels.
     pub size_error_median_px: Option<f64>,
+    /// The same before refinement (the CNN alone), when the detector refines.
+    pub size_error_median_unrefined_px: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -86,6 +88,7 @@ fn rmse(v: &[f64]) -> Option<f64> {
 
 fn detection_report(
     name: &str,
+    unrefined: bool,
     frames: &[FrameRecord],
     size: (f64, f64),
     pick: impl Fn(&FrameRecord) -> Option<crate::types::Detection>,
@@ -94,6 +97,7 @@ fn detection_report(
     let mut hit = 0;
     let mut false_det = 0;
     let mut size_err = Vec::new();
+    let mut size_err_raw = Vec::new();
     for f in frames.iter().filter(|f| f.processed) {
         let det = pick(f);
         let truth = f
@@ -106,6 +110,9 @@ fn detection_report(
                 if err <= (d / 2.0).max(10.0) {
                     hit += 1;
                     size_err.push((det.ellipse.a - d / 2.0).abs());
+                    if let Some(raw) = f.unrefined_detection.filter(|_| unrefined) {
+                        size_err_raw.push((raw.ellipse.a - d / 2.0).abs());
+                    }
                 } else {
                     false_det += 1;
                 }
@@ -122,6 +129,7 @@ fn detection_report(
         rate: (in_view > 0).then(|| hit as f64 / in_view as f64),
         false_detections: false_det,
         size_error_median_px: median(&mut size_err),
+        size_error_median_unrefined_px: median(&mut size_err_raw),
     }
 }
 
@@ -206,11 +214,13 @@ impl Report {
             frames_delivered: frames.len(),
             frames_processed: processed.len(),
             simulated_s: frames.len() as f64 / o.fps,
-            detection: detection_report(&detector, frames, size, |f| f.detection),
+            detection: detection_report(&detector, true, frames, size, |f| f.detection),
             shadow_detection: processed
                 .iter()
                 .any(|f| f.shadow_detection.is_some())
-                .then(|| detection_report("traditional", frames, size, |f| f.shadow_detection)),
+                .then(|| {
+                    detection_report("traditional", false, frames, size, |f| f.shadow_detection)
+                }),
             lock: LockReport {
                 losses,
                 reacquisition_mean_s: (!reacq.is_empty()).then(|| mean(&reacq)),
@@ -272,13 +282,16 @@ impl Report {
         };
         let _ = writeln!(
             s,
-            "detection ({}): {} of {} frames with the ring in view ({}), {} false, median |a| error {} px",
+            "detection ({}): {} of {} frames with the ring in view ({}), {} false, median |a| error {} px{}",
             d.detector,
             d.frames_detected,
             d.frames_in_view,
             pct(d.rate),
             d.false_detections,
-            d.size_error_median_px.map(|v| format!("{v:.2}")).unwrap_or_else(|| "—".into())
+            d.size_error_median_px.map(|v| format!("{v:.2}")).unwrap_or_else(|| "—".into()),
+            d.size_error_median_unrefined_px
+                .map(|v| format!(" ({v:.2} px before refinement)"))
+                .unwrap_or_default()
         );
         if let Some(d) = &self.shadow_detection {
             let _ = writeln!(

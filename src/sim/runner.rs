@@ -10,6 +10,7 @@ use super::render::{Renderer, RobotPose, SceneConfig};
 use super::scenario::Scenario;
 use crate::clock::{Clock, ManualClock};
 use crate::control::{Controller, ControllerParams, Mode};
+use crate::detect::cnn::{CnnDetector, CnnParams};
 use crate::detect::traditional::{TraditionalDetector, TraditionalParams};
 use crate::detect::Detector;
 use crate::estimate::localiser::{
@@ -44,12 +45,14 @@ pub enum SimError {
 /// Which detector drives the loop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DetectorChoice {
+    Cnn,
     Traditional,
 }
 
 impl DetectorChoice {
     pub fn name(&self) -> &'static str {
         match self {
+            DetectorChoice::Cnn => "cnn",
             DetectorChoice::Traditional => "traditional",
         }
     }
@@ -76,6 +79,7 @@ pub struct SimOptions {
     pub ptz: VirtualPtzParams,
     pub controller: ControllerParams,
     pub traditional: TraditionalParams,
+    pub cnn: CnnParams,
     /// Keep the rendered frames (for `--save-frames`); costs memory.
     pub keep_frames: bool,
 }
@@ -92,11 +96,12 @@ impl Default for SimOptions {
             height: 1080,
             video_latency_s: 0.06,
             poll_interval_s: 0.04,
-            cost_per_window_s: 0.006,
+            cost_per_window_s: 0.008,
             cost_per_frame_s: 0.003,
             ptz: VirtualPtzParams::default(),
             controller: ControllerParams::default(),
             traditional: TraditionalParams::default(),
+            cnn: CnnParams::default(),
             keep_frames: false,
         }
     }
@@ -141,8 +146,10 @@ pub struct FrameRecord {
     pub truth_px: Option<(f64, f64, f64)>,
     pub windows: usize,
     pub detection: Option<Detection>,
+    /// The driving detector's answer before refinement (the CNN alone), when it refines.
+    pub unrefined_detection: Option<Detection>,
     pub shadow_detection: Option<Detection>,
-    /// One entry per report row, then the "traditional + BW" chain last.
+    /// One entry per report row, then the "traditional + BW" chain and the unrefined chain.
     pub estimates: Vec<Option<Estimate>>,
     pub pipeline_wall_s: f64,
     pub render_wall_s: f64,
@@ -160,21 +167,32 @@ pub struct SimRun {
 fn make_detector(choice: DetectorChoice, o: &SimOptions) -> Result<Box<dyn Detector>, SimError> {
     Ok(match choice {
         DetectorChoice::Traditional => Box::new(TraditionalDetector::new(o.traditional.clone())?),
+        DetectorChoice::Cnn => Box::new(CnnDetector::new(o.cnn.clone())?),
     })
 }
 
 /// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
 pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) -> Option<Detection> {
-    let mut best: Option<Detection> = None;
+    detect_in_rois_unrefined(det, image, rois).map(|(d, _)| d)
+}
+
+/// As [`detect_in_rois`], with the detector's unrefined answer for the same ROI.
+pub fn detect_in_rois_unrefined(
+    det: &mut dyn Detector,
+    image: &RgbImage,
+    rois: &[Roi],
+) -> Option<(Detection, Option<Detection>)> {
+    let mut best: Option<(Detection, Option<Detection>)> = None;
+    let to_frame = |d: Detection, roi: &Roi| Detection {
+        ellipse: d.ellipse.translated(roi.x as f64, roi.y as f64),
+        score: d.score,
+    };
     for roi in rois {
         let crop = roi.crop(image);
         if let Some(d) = det.detect(&crop) {
-            let d = Detection {
-                ellipse: d.ellipse.translated(roi.x as f64, roi.y as f64),
-                score: d.score,
-            };
-            if best.is_none_or(|b| d.score > b.score) {
-                best = Some(d);
+            let d = to_frame(d, roi);
+            if best.is_none_or(|(b, _)| d.score > b.score) {
+                best = Some((d, det.unrefined().map(|r| to_frame(r, roi))));
             }
         }
     }
@@ -238,6 +256,7 @@ pub fn run(
     // The baseline detector runs in shadow on the same ROIs when it is not the one driving.
     let mut shadow: Option<Box<dyn Detector>> = match o.detector {
         DetectorChoice::Traditional => None,
+        DetectorChoice::Cnn => Some(make_detector(DetectorChoice::Traditional, o)?),
     };
     let mut lp = LocaliserParams::paper(o.width as f64, o.height as f64, o.fps);
     lp.zoom_table = zoom_table.clone();
@@ -254,6 +273,7 @@ pub fn run(
         )?);
     }
     let mut baseline = Localiser::new(lp.clone(), RangeFilter::Butterworth, o.seed)?;
+    let mut unrefined_chain = Localiser::new(lp.clone(), RangeFilter::ApfEccentric, o.seed)?;
     let mut history = PoseHistory::new(3.0, 0.1);
 
     let mut frames = Vec::with_capacity(total as usize);
@@ -283,8 +303,9 @@ pub fn run(
             truth_px: None,
             windows: 0,
             detection: None,
+            unrefined_detection: None,
             shadow_detection: None,
-            estimates: vec![None; rows.len() + 1],
+            estimates: vec![None; rows.len() + 2],
             pipeline_wall_s: 0.0,
             render_wall_s: 0.0,
         };
@@ -341,7 +362,9 @@ pub fn run(
             zoom_pos: 0.0,
         });
         let rois = controller.plan(&pose);
-        let detection = detect_in_rois(detector.as_mut(), &image, &rois);
+        let found = detect_in_rois_unrefined(detector.as_mut(), &image, &rois);
+        let detection = found.map(|(d, _)| d);
+        let unrefined = found.and_then(|(_, r)| r);
         let shadow_detection = shadow
             .as_mut()
             .and_then(|s| detect_in_rois(s.as_mut(), &image, &rois));
@@ -361,6 +384,8 @@ pub fn run(
             detection.as_ref()
         };
         rec.estimates[rows.len()] = baseline.update(t_exp, &pose, base_det);
+        rec.estimates[rows.len() + 1] =
+            unrefined_chain.update(t_exp, &pose, unrefined.or(detection).as_ref());
         rec.pipeline_wall_s = tp.elapsed().as_secs_f64();
         // ---- end of the pipeline ----
 
@@ -369,6 +394,7 @@ pub fn run(
         rec.pose = Some(pose);
         rec.windows = rois.len();
         rec.detection = detection;
+        rec.unrefined_detection = unrefined;
         rec.shadow_detection = shadow_detection;
         if o.keep_frames {
             saved.push((k, image));
@@ -381,6 +407,7 @@ pub fn run(
     }
     let mut names: Vec<String> = rows.iter().map(|r| r.0.to_string()).collect();
     names.push("traditional + BW 1 Hz".into());
+    names.push("APF |φ|·ecc, unrefined".into());
     Ok(SimRun {
         scenario: scenario.name.clone(),
         options: o.clone(),

@@ -1,0 +1,242 @@
+//! Sub-pixel refinement of a detected ellipse on the LED pixels (ours, beyond the paper).
+//!
+//! Range error is size error, σρ/ρ = σa/a (Eq. (4)), and a CNN regressing from a 128-px input is
+//! limited to about a pixel of the 448-px ROI. The LEDs themselves are sharp at full resolution:
+//! along the normal of the predicted ellipse at many angles, the intensity-weighted centroid of the
+//! LED channel's profile is a sub-pixel point on the ring's centre line. A direct least-squares
+//! fit to those points gives the refined ellipse, kept only where it agrees with the prediction.
+
+use super::cnn::LedColour;
+use super::ellipse_fit::{fit_ellipse_direct, residual_px};
+use crate::types::{Ellipse, RgbImage};
+use serde::{Deserialize, Serialize};
+
+/// Tunables of the refinement.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefineParams {
+    /// Angles sampled around the ellipse.
+    pub samples: usize,
+    /// Half-length of each normal profile: max(this, band_fraction·a) pixels.
+    pub band_px: f64,
+    pub band_fraction: f64,
+    /// A profile counts when its peak stands this many levels above its own floor.
+    pub min_prominence: f64,
+    /// At least this fraction of the angles must give a point.
+    pub min_support: f64,
+    /// Refined and predicted must agree within max(this, agree_fraction·a) pixels on centre, a, b.
+    pub agree_px: f64,
+    pub agree_fraction: f64,
+    /// RMS residual of the refined fit must stay below this.
+    pub max_residual_px: f64,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        RefineParams {
+            samples: 90,
+            band_px: 5.0,
+            band_fraction: 0.12,
+            min_prominence: 30.0,
+            min_support: 0.35,
+            agree_px: 3.0,
+            agree_fraction: 0.08,
+            max_residual_px: 1.5,
+        }
+    }
+}
+
+fn channel_index(c: LedColour) -> usize {
+    match c {
+        LedColour::Green => 1,
+        LedColour::Red => 0,
+        LedColour::Blue => 2,
+    }
+}
+
+/// Bilinear sample of one channel at continuous pixel coordinates (pixel centres at +½).
+fn sample(img: &RgbImage, ch: usize, x: f64, y: f64) -> Option<f64> {
+    let (w, h) = img.dimensions();
+    let fx = x - 0.5;
+    let fy = y - 0.5;
+    if fx < 0.0 || fy < 0.0 || fx >= (w - 1) as f64 || fy >= (h - 1) as f64 {
+        return None;
+    }
+    let (x0, y0) = (fx.floor() as u32, fy.floor() as u32);
+    let (kx, ky) = (fx - x0 as f64, fy - y0 as f64);
+    let p = |xx: u32, yy: u32| {
+        let px = img.get_pixel(xx, yy).0;
+        // The LED's own channel, less the brighter of the others: saturated white cores and a
+        // white wall both score low on the excess, so use the channel itself but damp greys.
+        let own = px[ch] as f64;
+        let other = px
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| *i != ch)
+            .map(|(_, &v)| v as f64)
+            .fold(0.0, f64::max);
+        own - 0.5 * (other - own).max(0.0) - 0.25 * other.min(own)
+    };
+    Some(
+        (1.0 - ky) * ((1.0 - kx) * p(x0, y0) + kx * p(x0 + 1, y0))
+            + ky * ((1.0 - kx) * p(x0, y0 + 1) + kx * p(x0 + 1, y0 + 1)),
+    )
+}
+
+/// The centre-line points of the ring near `e`, one per angle where the LEDs show.
+pub fn ridge_points(
+    img: &RgbImage,
+    e: &Ellipse,
+    colour: LedColour,
+    p: &RefineParams,
+) -> Vec<[f64; 2]> {
+    let ch = channel_index(colour);
+    let (sp, cp) = e.phi.sin_cos();
+    let half = p.band_px.max(p.band_fraction * e.a);
+    let step = 0.5;
+    let n_steps = (2.0 * half / step).round() as usize + 1;
+    let mut points = Vec::with_capacity(p.samples);
+    let mut prof = vec![0.0; n_steps];
+    let b = e.b.max(0.5);
+    for k in 0..p.samples {
+        let t = std::f64::consts::TAU * k as f64 / p.samples as f64;
+        let (st, ct) = t.sin_cos();
+        let (lx, ly) = (e.a * ct, b * st);
+        let px = e.u + cp * lx - sp * ly;
+        let py = e.v + sp * lx + cp * ly;
+        // The normal of the ellipse at this point, (cos t / a, sin t / b) rotated by φ.
+        let (nlx, nly) = (ct / e.a, st / b);
+        let nn = (nlx * nlx + nly * nly).sqrt();
+        let (nx, ny) = ((cp * nlx - sp * nly) / nn, (sp * nlx + cp * nly) / nn);
+        let mut ok = true;
+        for (i, v) in prof.iter_mut().enumerate() {
+            let s = -half + i as f64 * step;
+            match sample(img, ch, px + s * nx, py + s * ny) {
+                Some(x) => *v = x,
+                None => {
+                    ok = false;
+                    break;
+                }
+            }
+        }
+        if !ok {
+            continue;
+        }
+        let floor = prof.iter().cloned().fold(f64::INFINITY, f64::min);
+        let peak = prof.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+        if peak - floor < p.min_prominence {
+            continue;
+        }
+        // Centroid of the part of the profile above half its prominence: the line's centre.
+        let thr = floor + 0.5 * (peak - floor);
+        let (mut sw, mut ss) = (0.0, 0.0);
+        for (i, &v) in prof.iter().enumerate() {
+            if v > thr {
+                let w = v - thr;
+                sw += w;
+                ss += w * (-half + i as f64 * step);
+            }
+        }
+        if sw > 0.0 {
+            let s = ss / sw;
+            points.push([px + s * nx, py + s * ny]);
+        }
+    }
+    points
+}
+
+/// The refined ellipse, or `None` when the LEDs do not support one that agrees with `e`.
+pub fn refine_ellipse(
+    img: &RgbImage,
+    e: &Ellipse,
+    colour: LedColour,
+    p: &RefineParams,
+) -> Option<Ellipse> {
+    if !(e.a.is_finite() && e.a > 2.0) {
+        return None;
+    }
+    // Two passes: the second samples around the first refinement, closer to the LEDs.
+    let mut cur = *e;
+    for _ in 0..2 {
+        let pts = ridge_points(img, &cur, colour, p);
+        if (pts.len() as f64) < p.min_support * p.samples as f64 {
+            return None;
+        }
+        let fit = fit_ellipse_direct(&pts)?;
+        if residual_px(&fit, &pts) > p.max_residual_px {
+            return None;
+        }
+        cur = fit;
+    }
+    let tol = p.agree_px.max(p.agree_fraction * e.a);
+    let dc = ((cur.u - e.u).powi(2) + (cur.v - e.v).powi(2)).sqrt();
+    if dc > tol || (cur.a - e.a).abs() > tol || (cur.b - e.b).abs() > tol {
+        return None;
+    }
+    Some(cur)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A ring of glowing LED beads, drawn with known sub-pixel geometry.
+    fn ring(e: &Ellipse, w: u32) -> RgbImage {
+        let mut img = RgbImage::from_pixel(w, w, image::Rgb([40, 45, 50]));
+        let (sp, cp) = e.phi.sin_cos();
+        let beads: Vec<(f64, f64)> = (0..56)
+            .map(|k| {
+                let t = std::f64::consts::TAU * k as f64 / 56.0;
+                let (lx, ly) = (e.a * t.cos(), e.b * t.sin());
+                (e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly)
+            })
+            .collect();
+        for y in 0..w {
+            for x in 0..w {
+                let (fx, fy) = (x as f64 + 0.5, y as f64 + 0.5);
+                let mut g: f64 = 0.0;
+                for &(bx, by) in &beads {
+                    let d2 = (fx - bx).powi(2) + (fy - by).powi(2);
+                    g += 260.0 * (-d2 / (2.0 * 1.6f64.powi(2))).exp();
+                }
+                let px = img.get_pixel_mut(x, y);
+                px.0[1] = (px.0[1] as f64 + g).min(255.0) as u8;
+                px.0[0] = (px.0[0] as f64 + 0.4 * g).min(255.0) as u8;
+                px.0[2] = (px.0[2] as f64 + 0.4 * g).min(255.0) as u8;
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn refinement_recovers_the_ring_from_a_rough_guess() {
+        let truth = Ellipse::normalised(220.3, 231.7, 95.4, 61.2, 0.3);
+        let img = ring(&truth, 448);
+        let guess = Ellipse::normalised(221.8, 230.4, 97.0, 60.0, 0.25);
+        let r = refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default())
+            .expect("refined");
+        assert!(
+            (r.u - truth.u).abs() < 0.3 && (r.v - truth.v).abs() < 0.3,
+            "{r:?}"
+        );
+        assert!(
+            (r.a - truth.a).abs() < 0.3 && (r.b - truth.b).abs() < 0.3,
+            "{r:?}"
+        );
+    }
+
+    #[test]
+    fn refinement_refuses_without_leds() {
+        let img = RgbImage::from_pixel(448, 448, image::Rgb([40, 45, 50]));
+        let guess = Ellipse::normalised(220.0, 230.0, 90.0, 60.0, 0.0);
+        assert!(refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default()).is_none());
+    }
+
+    #[test]
+    fn refinement_refuses_a_ring_far_from_the_guess() {
+        let truth = Ellipse::normalised(220.0, 230.0, 95.0, 60.0, 0.0);
+        let img = ring(&truth, 448);
+        let guess = Ellipse::normalised(225.0, 230.0, 80.0, 60.0, 0.0);
+        assert!(refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default()).is_none());
+    }
+}
