@@ -9,6 +9,7 @@
 //! of [`CameraView::project`] (origin at the top-left corner of the frame), so a detector that
 //! averages pixel indices should add ½ to compare with the projection.
 
+mod jpeg;
 mod post;
 mod robot;
 mod scene;
@@ -188,6 +189,19 @@ const MAX_LED_SAMPLES: usize = 48;
 /// Most instants for the airframe (its edges matter less than the LEDs').
 const MAX_BODY_SAMPLES: usize = 4;
 
+thread_local! {
+    static BG_SCRATCH: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+    static CANVAS_SCRATCH: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+fn take_scratch(key: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>) -> Vec<f32> {
+    key.with(|c| c.take())
+}
+
+fn put_scratch(key: &'static std::thread::LocalKey<std::cell::Cell<Vec<f32>>>, v: Vec<f32>) {
+    key.with(|c| c.set(v));
+}
+
 /// Renders frames of one scene; the world (placement of buildings, clutter, distractors) is
 /// drawn once from the seed.
 #[derive(Debug, Clone)]
@@ -245,37 +259,77 @@ impl Renderer {
         robot0: &RobotPose,
         robot1: &RobotPose,
     ) -> RgbImage {
-        let w = self.cfg.width as usize;
-        let h = self.cfg.height as usize;
-        let fit = |v: &CameraView| CameraView {
-            width: w as f64,
-            height: h as f64,
-            ..*v
-        };
-        let (v0, v1) = (fit(view0), fit(view1));
-        let mid = lerp_view(&v0, &v1, 0.5);
+        let (w, h) = (self.cfg.width as usize, self.cfg.height as usize);
+        let (v0, v1) = (self.fit(view0), self.fit(view1));
+        // Scratch buffers are kept per thread between frames (a re-entrant call on the same
+        // thread simply finds none and allocates).
+        let mut bg = take_scratch(&BG_SCRATCH);
+        let (cols, rows) = self.background(&v0, &v1, &mut bg);
+        let canvas = self.robot_layer(&v0, &v1, robot0, robot1, take_scratch(&CANVAS_SCRATCH));
+        let up = post::Upsampler::new(&bg, cols, rows, BG_STEP, w);
+        let mut out = vec![0u8; w * h * 3];
+        post::finish(
+            &mut out,
+            w,
+            self.cfg.noise_sigma,
+            post::frame_key(self.seed, index, 1),
+            &up,
+            canvas.as_ref(),
+        );
+        if self.cfg.jpeg_quality > 0 {
+            jpeg::round_trip(&mut out, w, h, self.cfg.jpeg_quality);
+        }
+        put_scratch(&BG_SCRATCH, bg);
+        if let Some(c) = canvas {
+            put_scratch(&CANVAS_SCRATCH, c.buf);
+        }
+        RgbImage::from_raw(w as u32, h as u32, out).expect("buffer has w·h·3 bytes")
+    }
 
-        // Background at mid-exposure on a half-resolution grid (the expensive procedural
-        // shading), smeared by how far the image centre moved (a pan/tilt smear; zoom changes
-        // during the exposure are not smeared), then interpolated to full resolution.
+    fn fit(&self, v: &CameraView) -> CameraView {
+        CameraView {
+            width: self.cfg.width as f64,
+            height: self.cfg.height as f64,
+            ..*v
+        }
+    }
+
+    /// The background at mid-exposure on a BG_STEP-coarse grid (the expensive procedural
+    /// shading) into `buf`, smeared by how far the image centre moved (a pan/tilt smear; zoom
+    /// changes during the exposure are not smeared). Returns the grid size.
+    fn background(&self, v0: &CameraView, v1: &CameraView, buf: &mut Vec<f32>) -> (usize, usize) {
+        let (w, h) = (self.cfg.width as usize, self.cfg.height as usize);
+        let mid = lerp_view(v0, v1, 0.5);
         let (cols, rows) = (w.div_ceil(BG_STEP), h.div_ceil(BG_STEP));
-        let mut bg = vec![0.0f32; cols * rows * 3];
-        self.world.render(&mid, &mut bg, cols, rows, BG_STEP);
+        buf.clear();
+        buf.resize(cols * rows * 3, 0.0);
+        self.world.render(&mid, buf, cols, rows, BG_STEP);
         let centre_ray = v1.to_base([v1.focal(), 0.0, 0.0]);
         if let Some((u, v, _)) = v0.project(centre_ray) {
             let s = BG_STEP as f64;
             post::motion_blur(
-                &mut bg,
+                buf,
                 cols,
                 rows,
                 (u - w as f64 / 2.0) / s,
                 (v - h as f64 / 2.0) / s,
             );
         }
-        let up = post::Upsampler::new(&bg, cols, rows, BG_STEP, w);
+        (cols, rows)
+    }
 
+    /// The robot drawn exactly, per pixel, as a full-resolution layer over its footprint; None
+    /// when it is out of view.
+    fn robot_layer(
+        &self,
+        v0: &CameraView,
+        v1: &CameraView,
+        robot0: &RobotPose,
+        robot1: &RobotPose,
+        buf: Vec<f32>,
+    ) -> Option<robot::Canvas> {
         // Sub-exposure instants: enough that consecutive LED images overlap (≤ ~1 px apart).
-        let travel = self.led_travel_px(&v0, &v1, robot0, robot1);
+        let travel = self.led_travel_px(v0, v1, robot0, robot1);
         let k_led = ((travel / 0.75).ceil() as usize + 1).clamp(1, MAX_LED_SAMPLES);
         let instants = |k: usize| -> Vec<(CameraView, RobotPose)> {
             (0..k)
@@ -285,7 +339,7 @@ impl Renderer {
                     } else {
                         i as f64 / (k - 1) as f64
                     };
-                    (lerp_view(&v0, &v1, t), robot0.lerp(robot1, t))
+                    (lerp_view(v0, v1, t), robot0.lerp(robot1, t))
                 })
                 .collect()
         };
@@ -296,61 +350,25 @@ impl Renderer {
             (Backdrop::Indoor, _) => Some((scene::ROOM_Z.0 as f64, 0.04)),
             _ => None,
         };
-
-        // The robot is drawn exactly, per pixel, on a full-resolution canvas over its footprint.
-        let canvas = self
+        let rect = self
             .robot
-            .footprint(&samples, self.cfg.exposure_s, mirror.map(|m| m.0))
-            .map(|[x0, y0, x1, y1]| {
-                let (cw, ch) = (x1 - x0, y1 - y0);
-                let mut buf = vec![0.0f32; cw * ch * 3];
-                for (ly, crow) in buf.chunks_exact_mut(cw * 3).enumerate() {
-                    up.row_range(y0 + ly, x0, crow);
-                }
-                let mut c = robot::Canvas {
-                    x0,
-                    y0,
-                    w: cw,
-                    h: ch,
-                    buf,
-                };
-                let led = self.cfg.led_rgb.map(|c| c as f32);
-                let e = (self.cfg.exposure_s / 0.02) as f32;
-                // The ring lights the airframe's underside; it shows most when nothing else does.
-                let under_k = if self.world.is_night() { 0.03 } else { 0.02 } * e;
-                let under = [led[0] * under_k, led[1] * under_k, led[2] * under_k];
-                self.robot
-                    .draw_body(&mut c, &body_samples, self.world.ambient(), under);
-                self.robot.draw_leds(
-                    &mut c,
-                    &samples,
-                    self.cfg.led_rgb,
-                    self.cfg.exposure_s,
-                    mirror,
-                );
-                c
-            });
-
-        let mut out = vec![0u8; w * h * 3];
-        post::finish(
-            &mut out,
-            w,
-            self.cfg.noise_sigma,
-            post::frame_key(self.seed, index, 1),
-            |y, row| {
-                up.row(y, row);
-                if let Some(c) = &canvas {
-                    if y >= c.y0 && y < c.y0 + c.h {
-                        let src = &c.buf[(y - c.y0) * c.w * 3..(y - c.y0 + 1) * c.w * 3];
-                        row[c.x0 * 3..(c.x0 + c.w) * 3].copy_from_slice(src);
-                    }
-                }
-            },
+            .footprint(&samples, self.cfg.exposure_s, mirror.map(|m| m.0))?;
+        let mut c = robot::Canvas::new(rect, buf);
+        let led = self.cfg.led_rgb.map(|c| c as f32);
+        let e = (self.cfg.exposure_s / 0.02) as f32;
+        // The ring lights the airframe's underside; it shows most when nothing else does.
+        let under_k = if self.world.is_night() { 0.03 } else { 0.02 } * e;
+        let under = [led[0] * under_k, led[1] * under_k, led[2] * under_k];
+        self.robot
+            .draw_body(&mut c, &body_samples, self.world.ambient(), under);
+        self.robot.draw_leds(
+            &mut c,
+            &samples,
+            self.cfg.led_rgb,
+            self.cfg.exposure_s,
+            mirror,
         );
-        if self.cfg.jpeg_quality > 0 {
-            post::jpeg_round_trip(&mut out, w, h, self.cfg.jpeg_quality);
-        }
-        RgbImage::from_raw(w as u32, h as u32, out).expect("buffer has w·h·3 bytes")
+        Some(c)
     }
 
     /// How far (pixels) the ring's centre and rim move over the exposure.

@@ -1,5 +1,5 @@
-//! Post-processing: background smear along the camera's motion, sensor noise with 8-bit
-//! quantisation, and a JPEG round trip for compression artefacts.
+//! Post-processing: background smear along the camera's motion, upsampling of the background,
+//! the robot layer, sensor noise and 8-bit quantisation (the JPEG round trip is in `jpeg`).
 
 use std::sync::OnceLock;
 
@@ -8,9 +8,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-/// Rows per JPEG strip. The image crate encodes 4:4:4 in 8×8 blocks, so strips on multiples of 8
-/// rows give the same blocks as a whole-frame encode and can be compressed in parallel.
-const JPEG_STRIP_ROWS: usize = 64;
+use super::robot::Canvas;
+use super::tex::to_u8;
+
 /// Shot-noise variance per 8-bit level of signal, on top of the read noise σ².
 const SHOT_VAR_PER_LEVEL: f32 = 0.03;
 const NOISE_TABLE_BITS: u32 = 12;
@@ -171,103 +171,82 @@ impl<'a> Upsampler<'a> {
         (i, g - i as f32)
     }
 
-    /// Fills `out` (one frame row, RGB) with the interpolated background of row `y`.
-    pub(crate) fn row(&self, y: usize, out: &mut [f32]) {
-        self.row_range(y, 0, out);
-    }
-
-    /// Fills `out` with the interpolated background of row `y` from column `x0` on.
-    pub(crate) fn row_range(&self, y: usize, x0: usize, out: &mut [f32]) {
+    /// Fills `out` (one frame row, RGB) with the interpolated background of row `y`;
+    /// `tmp` holds the vertically interpolated sample row (bilinear = vertical then horizontal).
+    pub(crate) fn row(&self, y: usize, out: &mut [f32], tmp: &mut Vec<f32>) {
         let (j, fy) = Self::tap(y, self.step, self.rows);
         let j1 = (j + 1).min(self.rows - 1);
-        let r0 = &self.src[j * self.cols * 3..(j + 1) * self.cols * 3];
-        let r1 = &self.src[j1 * self.cols * 3..(j1 + 1) * self.cols * 3];
-        for (px, &(i, fx)) in out.chunks_exact_mut(3).zip(&self.xs[x0..]) {
-            let i1 = (i + 1).min(self.cols - 1);
+        let n = self.cols * 3;
+        let r0 = &self.src[j * n..(j + 1) * n];
+        let r1 = &self.src[j1 * n..(j1 + 1) * n];
+        tmp.clear();
+        tmp.extend(r0.iter().zip(r1).map(|(&a, &b)| a + (b - a) * fy));
+        let last = self.cols - 1;
+        for (px, &(i, fx)) in out.chunks_exact_mut(3).zip(&self.xs) {
+            let i1 = (i + 1).min(last);
+            let (a, b) = (&tmp[i * 3..i * 3 + 3], &tmp[i1 * 3..i1 * 3 + 3]);
             for c in 0..3 {
-                let a = r0[i * 3 + c] + (r0[i1 * 3 + c] - r0[i * 3 + c]) * fx;
-                let b = r1[i * 3 + c] + (r1[i1 * 3 + c] - r1[i * 3 + c]) * fx;
-                px[c] = a + (b - a) * fy;
+                px[c] = a[c] + (b[c] - a[c]) * fx;
             }
         }
     }
 }
 
-/// Builds each frame row with `row(y, buf)`, adds read + shot noise and quantises to 8 bits.
-/// Row y draws from ChaCha8 stream y of the frame's key, so the bytes do not depend on how rows
-/// are spread over threads. `sigma == 0` gives a noise-free, only quantised image.
-pub(crate) fn finish<F>(out: &mut [u8], width: usize, sigma: f64, key: [u8; 32], row: F)
-where
-    F: Fn(usize, &mut [f32]) + Sync,
-{
+/// Builds each frame row (background from `up`, the robot layer over it), adds read + shot
+/// noise and quantises to 8 bits. Row y draws from ChaCha8 stream y of the frame's key, so the
+/// bytes do not depend on how rows are spread over threads. `sigma == 0` gives a noise-free,
+/// only quantised image.
+pub(crate) fn finish(
+    out: &mut [u8],
+    width: usize,
+    sigma: f64,
+    key: [u8; 32],
+    up: &Upsampler,
+    layer: Option<&Canvas>,
+) {
     let table = normal_table();
     let sigma = sigma.max(0.0) as f32;
     let var0 = sigma * sigma;
-    // σ per signal level: read noise plus shot noise, looked up instead of a sqrt per sample.
-    let sd: Vec<f32> = (0..256)
-        .map(|v| (var0 + SHOT_VAR_PER_LEVEL * sigma * v as f32).sqrt())
-        .collect();
+    let shot = SHOT_VAR_PER_LEVEL * sigma;
     let mask = (1u64 << NOISE_TABLE_BITS) - 1;
     out.par_chunks_mut(width * 3).enumerate().for_each_init(
-        || vec![0.0f32; width * 3],
-        |scratch, (y, orow)| {
-            row(y, scratch);
+        || (vec![0.0f32; width * 3], Vec::new(), vec![0.0f32; width * 3]),
+        |(row, tmp, z), (y, orow)| {
+            up.row(y, row, tmp);
+            if let Some(c) = layer {
+                if y >= c.y0 && y < c.y0 + c.h {
+                    let src = &c.buf[(y - c.y0) * c.w * 4..(y - c.y0 + 1) * c.w * 4];
+                    let dst = &mut row[c.x0 * 3..(c.x0 + c.w) * 3];
+                    for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+                        for k in 0..3 {
+                            d[k] = d[k] * s[0] + s[1 + k];
+                        }
+                    }
+                }
+            }
             if sigma == 0.0 {
-                for (o, &v) in orow.iter_mut().zip(scratch.iter()) {
-                    *o = (v + 0.5).clamp(0.0, 255.0) as u8;
+                for (o, &v) in orow.iter_mut().zip(row.iter()) {
+                    *o = to_u8(v);
                 }
                 return;
             }
             let mut rng = ChaCha8Rng::from_seed(key);
             rng.set_stream(y as u64);
-            let mut bits = 0u64;
-            let mut left = 0u32;
-            for (o, &v) in orow.iter_mut().zip(scratch.iter()) {
-                if left == 0 {
-                    bits = rng.next_u64();
-                    left = 5;
+            // Standard normal draws (table lookups), then a vector pass that scales them by
+            // σ(signal) and quantises.
+            for chunk in z.chunks_mut(5) {
+                let mut bits = rng.next_u64();
+                for v in chunk {
+                    *v = table[(bits & mask) as usize];
+                    bits >>= NOISE_TABLE_BITS;
                 }
-                let z = table[(bits & mask) as usize];
-                bits >>= NOISE_TABLE_BITS;
-                left -= 1;
-                let s = sd[v.clamp(0.0, 255.0) as usize];
-                // Truncating a value in [0.5, 255.5] rounds to nearest without a libm call.
-                *o = (v + z * s + 0.5).clamp(0.0, 255.0) as u8;
+            }
+            for ((o, &v), &n) in orow.iter_mut().zip(row.iter()).zip(z.iter()) {
+                let s = (var0 + shot * v.clamp(0.0, 255.0)).sqrt();
+                *o = to_u8(v + n * s);
             }
         },
     );
-}
-
-/// JPEG round trip at `quality` (1–100), strip by strip. A strip that fails to encode or decode
-/// is left uncompressed (cannot happen for in-memory RGB buffers of valid size).
-pub(crate) fn jpeg_round_trip(img: &mut [u8], width: usize, height: usize, quality: u8) {
-    use image::codecs::jpeg::JpegEncoder;
-    use image::ExtendedColorType;
-    let q = quality.clamp(1, 100);
-    img.par_chunks_mut(width * 3 * JPEG_STRIP_ROWS)
-        .for_each(|strip| {
-            let rows = strip.len() / (width * 3);
-            if rows == 0 {
-                return;
-            }
-            let mut bytes = Vec::with_capacity(strip.len() / 8);
-            let enc = JpegEncoder::new_with_quality(&mut bytes, q).encode(
-                strip,
-                width as u32,
-                rows as u32,
-                ExtendedColorType::Rgb8,
-            );
-            if enc.is_err() {
-                return;
-            }
-            if let Ok(dec) = image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg) {
-                let rgb = dec.to_rgb8();
-                if rgb.as_raw().len() == strip.len() {
-                    strip.copy_from_slice(rgb.as_raw());
-                }
-            }
-        });
-    let _ = height;
 }
 
 #[cfg(test)]

@@ -32,7 +32,10 @@ struct Prim {
     occludes: bool,
 }
 
-/// A window of the frame at full resolution: frame pixel (x, y) is `buf[((y − y0)·w + x − x0)·3]`.
+/// The robot's layer over a window of the frame at full resolution: frame pixel (x, y) becomes
+/// `background·a + [r, g, b]` with `[a, r, g, b] = buf[((y − y0)·w + x − x0)·4..]`. The airframe
+/// blends over the background linearly (coverage a) and the LEDs add light, so the layer does not
+/// need the background and is applied as the frame is finished.
 #[derive(Debug, Clone)]
 pub(crate) struct Canvas {
     pub(crate) x0: usize,
@@ -40,6 +43,21 @@ pub(crate) struct Canvas {
     pub(crate) w: usize,
     pub(crate) h: usize,
     pub(crate) buf: Vec<f32>,
+}
+
+impl Canvas {
+    /// An empty layer (a = 1, no light) over the frame rectangle [x0, x1) × [y0, y1), reusing
+    /// `buf`'s allocation.
+    pub(crate) fn new(rect: [usize; 4], mut buf: Vec<f32>) -> Self {
+        let [x0, y0, x1, y1] = rect;
+        let (w, h) = (x1 - x0, y1 - y0);
+        buf.clear();
+        buf.resize(w * h * 4, 0.0);
+        for px in buf.chunks_exact_mut(4) {
+            px[0] = 1.0;
+        }
+        Canvas { x0, y0, w, h, buf }
+    }
 }
 
 /// The frame rectangle (x0, y0, x1, y1), exclusive ends, that a sphere of `radius` about `c`
@@ -104,11 +122,31 @@ struct Hit {
 }
 
 impl Prim {
-    /// Radius of a sphere about `centre` that contains the primitive.
-    fn radius(&self) -> f64 {
+    /// Corners (body frame) of a convex hull of the primitive: its image lies inside theirs.
+    fn corners(&self) -> Vec<Vec3> {
+        let c = self.centre;
         match self.shape {
-            Shape::Box { half, .. } => geometry::norm(half),
-            Shape::Disc { r, .. } | Shape::Annulus { r1: r, .. } => r,
+            Shape::Box { half, c: cs, s: sn } => (0..8)
+                .map(|i| {
+                    let l = [
+                        if i & 1 == 0 { -half[0] } else { half[0] },
+                        if i & 2 == 0 { -half[1] } else { half[1] },
+                        if i & 4 == 0 { -half[2] } else { half[2] },
+                    ];
+                    // Local → body: the inverse of the yaw in `intersect`.
+                    [
+                        c[0] + cs * l[0] - sn * l[1],
+                        c[1] + sn * l[0] + cs * l[1],
+                        c[2] + l[2],
+                    ]
+                })
+                .collect(),
+            Shape::Disc { r, .. } | Shape::Annulus { r1: r, .. } => {
+                [(-r, -r), (r, -r), (-r, r), (r, r)]
+                    .iter()
+                    .map(|&(x, y)| [c[0] + x, c[1] + y, c[2]])
+                    .collect()
+            }
         }
     }
 
@@ -361,7 +399,8 @@ impl Robot {
             .collect()
     }
 
-    /// Casts the airframe over the pixels it covers, compositing `samples` exposure instants.
+    /// Casts the airframe over the pixels it covers, compositing `samples` exposure instants:
+    /// each instant that hits a pixel blends its surface over the background with 1/len weight.
     pub(crate) fn draw_body(
         &self,
         canvas: &mut Canvas,
@@ -375,162 +414,101 @@ impl Robot {
             d00: Vec3,
             du: Vec3,
             dv: Vec3,
-            /// Per primitive: screen circle (u, v, r²) that bounds it, or None = always test.
-            bounds: Vec<Option<(f64, f64, f64)>>,
+            /// Per primitive: the frame rectangle [x0, x1) × [y0, y1) of pixels whose centre
+            /// can see it, from its projected corners; None = test everywhere.
+            rects: Vec<Option<[i64; 4]>>,
         }
-        let mut bbox: Option<(i64, i64, i64, i64)> = None;
-        let mut subs = Vec::new();
-        for (view, pose) in samples {
-            let Some((u, v, depth)) = view.project(pose.position) else {
-                continue;
-            };
-            let rpx = if depth > 2.0 * BOUND_R {
-                view.focal() * BOUND_R / (depth - BOUND_R) + 2.0
-            } else {
-                view.width + view.height
-            };
-            let b = (
-                (u - rpx).floor() as i64,
-                (v - rpx).floor() as i64,
-                (u + rpx).ceil() as i64,
-                (v + rpx).ceil() as i64,
-            );
-            bbox = Some(match bbox {
-                None => b,
-                Some(a) => (a.0.min(b.0), a.1.min(b.1), a.2.max(b.2), a.3.max(b.3)),
-            });
-            let r = rotation(pose);
-            let f = view.focal();
-            let bounds = self
-                .prims
-                .iter()
-                .map(|p| {
-                    let radius = p.radius();
-                    let c = geometry::add(pose.position, rot(&r, p.centre));
-                    match view.project(c) {
-                        Some((u, v, depth)) if depth > 1.5 * radius => {
-                            let rp = f * radius / (depth - radius) + 1.5;
-                            Some((u, v, rp * rp))
+        let subs: Vec<Sub> = samples
+            .iter()
+            .filter(|(view, pose)| view.project(pose.position).is_some())
+            .map(|(view, pose)| {
+                let r = rotation(pose);
+                let f = view.focal();
+                let rects = self
+                    .prims
+                    .iter()
+                    .map(|p| {
+                        let mut rect = [i64::MAX, i64::MAX, i64::MIN, i64::MIN];
+                        for c in p.corners() {
+                            let (u, v, depth) =
+                                view.project(geometry::add(pose.position, rot(&r, c)))?;
+                            if depth < 0.05 {
+                                return None;
+                            }
+                            rect[0] = rect[0].min(u.floor() as i64 - 1);
+                            rect[1] = rect[1].min(v.floor() as i64 - 1);
+                            rect[2] = rect[2].max(u.ceil() as i64 + 1);
+                            rect[3] = rect[3].max(v.ceil() as i64 + 1);
                         }
-                        _ => None,
-                    }
-                })
-                .collect();
-            subs.push(Sub {
-                bounds,
-                o: rot_t(&r, geometry::scale(pose.position, -1.0)),
-                d00: rot_t(
-                    &r,
-                    view.to_base([f, view.width / 2.0 - 0.5, view.height / 2.0 - 0.5]),
-                ),
-                du: rot_t(&r, view.to_base([0.0, -1.0, 0.0])),
-                dv: rot_t(&r, view.to_base([0.0, 0.0, -1.0])),
-            });
-        }
-        let Some((x0, y0, x1, y1)) = bbox else {
-            return;
-        };
-        let (cx0, cy0) = (canvas.x0 as i64, canvas.y0 as i64);
-        let (cw, ch) = (canvas.w as i64, canvas.h as i64);
-        // Canvas-local bounds.
-        let x0 = (x0 - cx0).clamp(0, cw) as usize;
-        let x1 = (x1 - cx0).clamp(0, cw) as usize;
-        let y0 = (y0 - cy0).clamp(0, ch) as usize;
-        let y1 = (y1 - cy0).clamp(0, ch) as usize;
-        if x0 >= x1 || y0 >= y1 || subs.is_empty() {
+                        Some(rect)
+                    })
+                    .collect();
+                Sub {
+                    rects,
+                    o: rot_t(&r, geometry::scale(pose.position, -1.0)),
+                    d00: rot_t(
+                        &r,
+                        view.to_base([f, view.width / 2.0 - 0.5, view.height / 2.0 - 0.5]),
+                    ),
+                    du: rot_t(&r, view.to_base([0.0, -1.0, 0.0])),
+                    dv: rot_t(&r, view.to_base([0.0, 0.0, -1.0])),
+                }
+            })
+            .collect();
+        if subs.is_empty() {
             return;
         }
-        let inv_k = 1.0 / subs.len() as f32;
-        let (ox, oy) = (canvas.x0, canvas.y0);
+        let inv_k = 1.0 / samples.len() as f32;
+        let (ox, oy, cw) = (canvas.x0 as i64, canvas.y0 as i64, canvas.w as i64);
         canvas
             .buf
-            .par_chunks_mut(canvas.w * 3)
+            .par_chunks_mut(canvas.w * 4)
             .enumerate()
-            .skip(y0)
-            .take(y1 - y0)
             .for_each(|(ly, row)| {
-                let y = ly + oy;
-                // Primitives whose screen circle meets this row's span of SPAN pixels, per
-                // instant: the per-pixel tests below then skip the rest.
-                const SPAN: usize = 16;
-                let yc = y as f64 + 0.5;
-                let mut span_masks = vec![0u64; subs.len()];
-                for lx in x0..x1 {
-                    let x = lx + ox;
-                    if (lx - x0) % SPAN == 0 {
-                        let (sa, sb) = (x as f64, (x + SPAN) as f64);
-                        for (m, s) in span_masks.iter_mut().zip(&subs) {
-                            *m = 0;
-                            for (i, b) in s.bounds.iter().enumerate() {
-                                let near = match b {
-                                    Some((u, v, r2)) => {
-                                        let dx = if *u < sa {
-                                            sa - u
-                                        } else if *u > sb {
-                                            u - sb
-                                        } else {
-                                            0.0
-                                        };
-                                        dx * dx + (yc - v).powi(2) <= *r2
-                                    }
-                                    None => true,
-                                };
-                                if near {
-                                    *m |= 1 << i;
-                                }
-                            }
-                        }
+                let y = ly as i64 + oy;
+                for s in &subs {
+                    // Primitives this row can see and the span of columns that can hit any.
+                    let mut live = 0u64;
+                    let (mut xa, mut xb) = (i64::MAX, i64::MIN);
+                    for (i, rect) in s.rects.iter().enumerate() {
+                        let [x0, x1] = match rect {
+                            Some([x0, y0, x1, y1]) if y >= *y0 && y < *y1 => [*x0, *x1],
+                            Some(_) => continue,
+                            None => [ox, ox + cw],
+                        };
+                        live |= 1 << i;
+                        xa = xa.min(x0);
+                        xb = xb.max(x1);
                     }
-                    if span_masks.iter().all(|&m| m == 0) {
-                        continue;
-                    }
-                    let px = &mut row[lx * 3..lx * 3 + 3];
-                    let bg = [px[0], px[1], px[2]];
-                    let mut acc = [0.0f32; 3];
-                    let mut any = false;
-                    for (s, &span_mask) in subs.iter().zip(&span_masks) {
-                        if span_mask == 0 {
-                            acc = super::tex::add(acc, bg);
-                            continue;
-                        }
-                        let d = [
-                            s.d00[0] + x as f64 * s.du[0] + y as f64 * s.dv[0],
-                            s.d00[1] + x as f64 * s.du[1] + y as f64 * s.dv[1],
-                            s.d00[2] + x as f64 * s.du[2] + y as f64 * s.dv[2],
-                        ];
-                        let (uc, vc) = (x as f64 + 0.5, y as f64 + 0.5);
+                    let xa = xa.max(ox);
+                    let xb = xb.min(ox + cw);
+                    for x in xa..xb {
                         let mut mask = 0u64;
-                        let mut rest = span_mask;
+                        let mut rest = live;
                         while rest != 0 {
                             let i = rest.trailing_zeros() as usize;
                             rest &= rest - 1;
-                            let near = match s.bounds[i] {
-                                Some((u, v, r2)) => (uc - u).powi(2) + (vc - v).powi(2) <= r2,
-                                None => true,
-                            };
-                            if near {
+                            if s.rects[i].is_none_or(|[x0, _, x1, _]| x >= x0 && x < x1) {
                                 mask |= 1 << i;
                             }
                         }
-                        let c = match self.cast(s.o, d, mask) {
-                            Some(h) => {
-                                any = true;
-                                // Sky light from above, shadowed underside lit green by the ring.
-                                let lit = (0.6 + 0.4 * h.nz as f32) * ambient;
-                                let under = if h.nz < -0.5 { 1.0 } else { 0.1 };
-                                let surf = [
-                                    h.rgb[0] * lit + under_light[0] * under,
-                                    h.rgb[1] * lit + under_light[1] * under,
-                                    h.rgb[2] * lit + under_light[2] * under,
-                                ];
-                                super::tex::mix(bg, surf, h.alpha)
+                        let (xf, yf) = (x as f64, y as f64);
+                        let d = [
+                            s.d00[0] + xf * s.du[0] + yf * s.dv[0],
+                            s.d00[1] + xf * s.du[1] + yf * s.dv[1],
+                            s.d00[2] + xf * s.du[2] + yf * s.dv[2],
+                        ];
+                        if let Some(h) = self.cast(s.o, d, mask) {
+                            // Sky light from above, shadowed underside lit green by the ring.
+                            let lit = (0.6 + 0.4 * h.nz as f32) * ambient;
+                            let under = if h.nz < -0.5 { 1.0 } else { 0.1 };
+                            let a = h.alpha * inv_k;
+                            let px = &mut row[(x - ox) as usize * 4..(x - ox) as usize * 4 + 4];
+                            px[0] -= a;
+                            for c in 0..3 {
+                                px[1 + c] += a * (h.rgb[c] * lit + under_light[c] * under);
                             }
-                            None => bg,
-                        };
-                        acc = super::tex::add(acc, c);
-                    }
-                    if any {
-                        px.copy_from_slice(&super::tex::mul(acc, inv_k));
+                        }
                     }
                 }
             });
@@ -600,6 +578,7 @@ impl Robot {
         exposure_s: f64,
         mirror_floor_z: Option<(f64, f32)>,
     ) {
+        use rayon::prelude::*;
         if samples.is_empty() {
             return;
         }
@@ -611,41 +590,181 @@ impl Robot {
             255.0,
             255.0 * 0.55 + 0.45 * led[2],
         ];
-        for (view, pose) in samples {
-            let r = rotation(pose);
-            let f = view.focal();
-            let weights = self.led_weights(pose);
-            for (&(p, _), &w) in self.leds.iter().zip(&weights) {
-                if w <= 0.02 {
-                    continue;
-                }
-                let pb = geometry::add(pose.position, rot(&r, p));
-                let Some((u, v, depth)) = view.project(pb) else {
-                    continue;
-                };
-                // The core follows the geometry but never drops below ~1 px; the glow shrinks
-                // only with the square root of range (a blur of the optics, not an object size).
-                let sc = (0.8 * f * BEAD_R / depth).max(0.55);
-                let sg = glow_sigma(f, depth, exposure_s);
-                let w = w as f32 * k * e_lin;
-                splat(canvas, u, v, sc, core_rgb, 2.5 * w, sg, led, 0.8 * w);
-            }
-            if let Some((zf, gain)) = mirror_floor_z {
-                // Glossy floor: the ring mirrored in z = zf, dim and spread, seen by the camera.
-                let eye = [0.0, 0.0, 2.0 * zf];
-                let weights = self.led_weights_towards(pose, eye, false);
+        let (cx0, cy0, cw, ch) = (canvas.x0, canvas.y0, canvas.w, canvas.h);
+        // The splats of every instant, in instant order (so the sums do not depend on threads).
+        let per_sample: Vec<Vec<Splat>> = samples
+            .par_iter()
+            .map(|(view, pose)| {
+                let mut out = Vec::new();
+                let r = rotation(pose);
+                let f = view.focal();
+                let weights = self.led_weights(pose);
                 for (&(p, _), &w) in self.leds.iter().zip(&weights) {
                     if w <= 0.02 {
                         continue;
                     }
-                    let mut pb = geometry::add(pose.position, rot(&r, p));
-                    pb[2] = 2.0 * zf - pb[2];
+                    let pb = geometry::add(pose.position, rot(&r, p));
                     let Some((u, v, depth)) = view.project(pb) else {
                         continue;
                     };
-                    let sg = 2.0 * glow_sigma(f, depth, exposure_s) + 1.5;
-                    let w = w as f32 * k * e_lin * gain;
-                    splat(canvas, u, v, 1.0, led, 0.0, sg, led, w);
+                    // The core follows the geometry but never drops below ~1 px; the glow
+                    // shrinks only with the square root of range (a blur of the optics, not an
+                    // object size).
+                    let sc = (0.8 * f * BEAD_R / depth).max(0.55);
+                    let sg = glow_sigma(f, depth, exposure_s);
+                    let w = w as f32 * k * e_lin;
+                    out.extend(Splat::new(
+                        [cx0, cy0, cw, ch],
+                        u,
+                        v,
+                        sc,
+                        core_rgb,
+                        2.5 * w,
+                        sg,
+                        led,
+                        0.8 * w,
+                    ));
+                }
+                if let Some((zf, gain)) = mirror_floor_z {
+                    // Glossy floor: the ring mirrored in z = zf, dim and spread.
+                    let eye = [0.0, 0.0, 2.0 * zf];
+                    let weights = self.led_weights_towards(pose, eye, false);
+                    for (&(p, _), &w) in self.leds.iter().zip(&weights) {
+                        if w <= 0.02 {
+                            continue;
+                        }
+                        let mut pb = geometry::add(pose.position, rot(&r, p));
+                        pb[2] = 2.0 * zf - pb[2];
+                        let Some((u, v, depth)) = view.project(pb) else {
+                            continue;
+                        };
+                        let sg = 2.0 * glow_sigma(f, depth, exposure_s) + 1.5;
+                        let w = w as f32 * k * e_lin * gain;
+                        out.extend(Splat::new(
+                            [cx0, cy0, cw, ch],
+                            u,
+                            v,
+                            1.0,
+                            led,
+                            0.0,
+                            sg,
+                            led,
+                            w,
+                        ));
+                    }
+                }
+                out
+            })
+            .collect();
+        let splats: Vec<Splat> = per_sample.into_iter().flatten().collect();
+        // Bands of rows in parallel, each adding the splats that reach it.
+        const BAND: usize = 8;
+        canvas
+            .buf
+            .par_chunks_mut(cw * 4 * BAND)
+            .enumerate()
+            .for_each(|(b, band)| {
+                let (ya, yb) = (b * BAND, b * BAND + band.len() / (cw * 4));
+                for sp in &splats {
+                    sp.add_to(band, cw, ya, yb);
+                }
+            });
+    }
+}
+
+/// One bead image: a Gaussian core and a Gaussian glow, separable, so the profiles along x and y
+/// are tabulated once (canvas-local windows).
+#[derive(Debug, Clone)]
+struct Splat {
+    /// Glow window [xa, xb) × [ya, yb) and core window (inside it).
+    glow_win: [usize; 4],
+    core_win: [usize; 4],
+    core: C3,
+    glow: C3,
+    /// Core profile over x then y (amplitude folded into y), then the glow's.
+    prof: Vec<f32>,
+}
+
+impl Splat {
+    /// The splat centred at frame coordinates (u, v) on the canvas [x0, y0, w, h]; None when it
+    /// misses the canvas.
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        canvas: [usize; 4],
+        u: f64,
+        v: f64,
+        sc: f64,
+        core: C3,
+        core_amp: f32,
+        sg: f64,
+        glow: C3,
+        glow_amp: f32,
+    ) -> Option<Splat> {
+        let [x0, y0, w, h] = canvas;
+        let (lu, lv) = (u - x0 as f64, v - y0 as f64);
+        let window = |reach: f64| {
+            let xa = (lu - reach).floor().max(0.0) as usize;
+            let ya = (lv - reach).floor().max(0.0) as usize;
+            let xb = (lu + reach).ceil().min(w as f64).max(0.0) as usize;
+            let yb = (lv + reach).ceil().min(h as f64).max(0.0) as usize;
+            [xa, ya, xb.max(xa), yb.max(ya)]
+        };
+        let glow_win = window((3.0 * sg.max(sc)).ceil() + 1.0);
+        if glow_win[0] >= glow_win[2] || glow_win[1] >= glow_win[3] {
+            return None;
+        }
+        // The core is negligible beyond 4σ (below 3·10⁻⁴ of its peak).
+        let mut core_win = if core_amp > 0.0 {
+            window((4.0 * sc).ceil() + 1.0)
+        } else {
+            [0; 4]
+        };
+        for k in 0..2 {
+            core_win[k] = core_win[k].max(glow_win[k]);
+            core_win[k + 2] = core_win[k + 2].min(glow_win[k + 2]).max(core_win[k]);
+        }
+        let ic = (-0.5 / (sc * sc)) as f32;
+        let ig = (-0.5 / (sg * sg)) as f32;
+        let mut prof = Vec::with_capacity(
+            core_win[2] - core_win[0] + core_win[3] - core_win[1] + glow_win[2] - glow_win[0]
+                + glow_win[3]
+                - glow_win[1],
+        );
+        let gauss = |prof: &mut Vec<f32>, a: usize, b: usize, c: f64, i: f32, amp: f32| {
+            prof.extend((a..b).map(|t| {
+                let d = (t as f64 + 0.5 - c) as f32;
+                amp * (d * d * i).exp()
+            }));
+        };
+        gauss(&mut prof, core_win[0], core_win[2], lu, ic, 1.0);
+        gauss(&mut prof, core_win[1], core_win[3], lv, ic, core_amp);
+        gauss(&mut prof, glow_win[0], glow_win[2], lu, ig, 1.0);
+        gauss(&mut prof, glow_win[1], glow_win[3], lv, ig, glow_amp);
+        Some(Splat {
+            glow_win,
+            core_win,
+            core,
+            glow,
+            prof,
+        })
+    }
+
+    /// Adds the splat's light to the canvas rows [ya, yb) held in `band` (row ya first).
+    fn add_to(&self, band: &mut [f32], w: usize, ya: usize, yb: usize) {
+        let mut off = 0;
+        for (win, rgb) in [(self.core_win, self.core), (self.glow_win, self.glow)] {
+            let [xa, wa, xb, wb] = win;
+            let (nx, ny) = (xb - xa, wb - wa);
+            let (px, py) = self.prof[off..off + nx + ny].split_at(nx);
+            off += nx + ny;
+            for y in wa.max(ya)..wb.min(yb) {
+                let ay = py[y - wa];
+                let row = &mut band[((y - ya) * w + xa) * 4..((y - ya) * w + xb) * 4];
+                for (p, &ax) in row.chunks_exact_mut(4).zip(px) {
+                    let a = ay * ax;
+                    p[1] += a * rgb[0];
+                    p[2] += a * rgb[1];
+                    p[3] += a * rgb[2];
                 }
             }
         }
@@ -658,46 +777,4 @@ impl Robot {
 fn glow_sigma(f: f64, depth: f64, exposure_s: f64) -> f64 {
     let e_size = (exposure_s / 0.02).max(0.05).powf(0.3);
     e_size * (0.8 + 0.35 * (f * 0.02 / depth).sqrt())
-}
-
-/// Adds a Gaussian core and a Gaussian glow centred at frame coordinates (u, v).
-#[allow(clippy::too_many_arguments)]
-fn splat(
-    canvas: &mut Canvas,
-    u: f64,
-    v: f64,
-    sc: f64,
-    core: C3,
-    core_amp: f32,
-    sg: f64,
-    glow: C3,
-    glow_amp: f32,
-) {
-    let reach = (3.0 * sg.max(sc)).ceil() + 1.0;
-    // Canvas-local window.
-    let (lu, lv) = (u - canvas.x0 as f64, v - canvas.y0 as f64);
-    let xa = (lu - reach).floor().max(0.0) as usize;
-    let ya = (lv - reach).floor().max(0.0) as usize;
-    let xb = (lu + reach).ceil().min(canvas.w as f64) as i64;
-    let yb = (lv + reach).ceil().min(canvas.h as f64) as i64;
-    if xb <= xa as i64 || yb <= ya as i64 {
-        return;
-    }
-    let ic = (-0.5 / (sc * sc)) as f32;
-    let ig = (-0.5 / (sg * sg)) as f32;
-    let cw = canvas.w;
-    for y in ya..yb as usize {
-        let dy = (y as f64 + 0.5 - lv) as f32;
-        let row = &mut canvas.buf[y * cw * 3..(y + 1) * cw * 3];
-        for x in xa..xb as usize {
-            let dx = (x as f64 + 0.5 - lu) as f32;
-            let r2 = dx * dx + dy * dy;
-            let a = core_amp * (r2 * ic).exp();
-            let g = glow_amp * (r2 * ig).exp();
-            let px = &mut row[x * 3..x * 3 + 3];
-            px[0] += a * core[0] + g * glow[0];
-            px[1] += a * core[1] + g * glow[1];
-            px[2] += a * core[2] + g * glow[2];
-        }
-    }
 }

@@ -10,7 +10,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use super::tex::{
-    add, fast_atan2, fbm2, ffloor, grain, hash01, in_rect, line_cov, mix, mul, vnoise, C3,
+    add, fast_atan2, fast_exp, fbm2, ffloor, grain, hash01, in_rect, line_cov, mix, mul, vnoise, C3,
 };
 use super::{Backdrop, Lighting, SceneConfig};
 use crate::geometry::CameraView;
@@ -388,7 +388,13 @@ impl World {
         if x > 0.4 {
             return c;
         }
-        let glare = 60.0 * (-x * 25.0).exp() + 400.0 * (-x * 4000.0).exp();
+        // The core term is below 10⁻¹⁴ beyond x = 0.01.
+        let core = if x < 0.01 {
+            400.0 * fast_exp(-x * 4000.0)
+        } else {
+            0.0
+        };
+        let glare = 60.0 * fast_exp(-x * 25.0) + core;
         add(c, [glare, glare * 0.97, glare * 0.9])
     }
 
@@ -775,7 +781,8 @@ impl World {
         let hd = (d[0] * d[0] + d[1] * d[1]).sqrt();
         let az = fast_atan2(d[1], d[0]);
         // Tree line: linear between azimuth bins (no steps); buildings keep flat roofs.
-        let g = ((az / std::f32::consts::TAU) + 1.0).fract() * HORIZON_BINS as f32;
+        let turns = az / std::f32::consts::TAU + 1.0;
+        let g = (turns - ffloor(turns)) * HORIZON_BINS as f32;
         let bin = (g as usize).min(HORIZON_BINS - 1);
         let next = self.horizon[(bin + 1) % HORIZON_BINS];
         let (dist, mut hgt, is_building) = self.horizon[bin];
@@ -811,7 +818,7 @@ impl World {
                 }
             }
             let c = mul(c, self.ambient);
-            return mix(c, haze_c, 1.0 - (-ground_r / 400.0).exp());
+            return mix(c, haze_c, 1.0 - fast_exp(-ground_r / 400.0));
         }
         let top = (hgt + GROUND_Z) / dist;
         if tanel < top {
@@ -824,7 +831,7 @@ impl World {
                 let leaf = fbm2(s * 0.5, z * 0.5, self.salt ^ 11);
                 mul([40.0, 54.0, 36.0], 0.6 + 0.7 * leaf)
             };
-            return mix(mul(c, self.ambient), haze_c, 1.0 - (-dist / 250.0).exp());
+            return mix(mul(c, self.ambient), haze_c, 1.0 - fast_exp(-dist / 250.0));
         }
         self.sky(d, inv_len)
     }

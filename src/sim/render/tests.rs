@@ -270,8 +270,10 @@ fn cpu_seconds() -> Option<f64> {
 #[ignore]
 fn examples_and_timing() {
     use std::time::Instant;
-    let dir = std::path::Path::new("/tmp/render-examples");
-    std::fs::create_dir_all(dir).unwrap();
+    let dir = std::path::PathBuf::from(
+        std::env::var("RENDER_EXAMPLES").unwrap_or_else(|_| "/tmp/render-examples".into()),
+    );
+    std::fs::create_dir_all(&dir).unwrap();
     let cases: Vec<(&str, Backdrop, Lighting, RobotPose, f64, f64)> = vec![
         (
             "spath_zoom0",
@@ -390,37 +392,173 @@ fn examples_and_timing() {
     }
 }
 
+/// CPU time of this process in nanoseconds, summed over its threads (Linux schedstat), so that
+/// timings on a busy shared machine count only the work done; None elsewhere.
+fn cpu_ns() -> Option<u64> {
+    let mut total = 0u64;
+    for e in std::fs::read_dir("/proc/self/task").ok()? {
+        let s = std::fs::read_to_string(e.ok()?.path().join("schedstat")).ok()?;
+        total += s.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(total)
+}
+
+/// Cases for the stage timings: (name, backdrop, lighting, robot at exposure start and end,
+/// hfov in degrees, pan rate in rad/s).
+fn timing_cases() -> Vec<(
+    &'static str,
+    Backdrop,
+    Lighting,
+    RobotPose,
+    RobotPose,
+    f64,
+    f64,
+)> {
+    let tilted = RobotPose {
+        roll: 0.04,
+        pitch: -0.06,
+        yaw: 0.3,
+        position: [9.5, 2.0, 6.0],
+    };
+    // 3 m/s sideways over a 20 ms exposure.
+    let moved = |p: RobotPose, dy: f64| RobotPose {
+        position: [p.position[0], p.position[1] + dy, p.position[2]],
+        ..p
+    };
+    let indoor = RobotPose::level([3.0, 1.0, 1.8]);
+    vec![
+        (
+            "spath_zoom0",
+            Backdrop::Building,
+            Lighting::Day,
+            tilted,
+            tilted,
+            54.0,
+            0.0,
+        ),
+        (
+            "spath_zoom7",
+            Backdrop::Building,
+            Lighting::Day,
+            tilted,
+            tilted,
+            8.59,
+            0.0,
+        ),
+        (
+            "spath_zoom7_moving",
+            Backdrop::Building,
+            Lighting::Day,
+            tilted,
+            moved(tilted, 0.06),
+            8.59,
+            0.0,
+        ),
+        (
+            "spath_zoom3_panning",
+            Backdrop::Building,
+            Lighting::Day,
+            tilted,
+            moved(tilted, 0.06),
+            30.67,
+            0.6,
+        ),
+        (
+            "indoor_mixed",
+            Backdrop::Indoor,
+            Lighting::IndoorMixed,
+            indoor,
+            indoor,
+            54.0,
+            0.0,
+        ),
+        (
+            "indoor_dark_moving",
+            Backdrop::Indoor,
+            Lighting::Dark,
+            indoor,
+            moved(indoor, 0.12),
+            24.21,
+            0.2,
+        ),
+        (
+            "outdoor",
+            Backdrop::Outdoor,
+            Lighting::Day,
+            RobotPose::level([20.0, -6.0, 8.8]),
+            RobotPose::level([20.0, -6.0, 8.8]),
+            30.67,
+            0.0,
+        ),
+    ]
+}
+
+/// Per-stage CPU milliseconds per frame (all threads), averaged over repeated frames.
+/// `cargo test --release --lib sim::render::tests::stage_timing -- --ignored --nocapture`
 #[test]
 #[ignore]
 fn stage_timing() {
-    use std::time::Instant;
-    for (b, l, p) in [
-        (Backdrop::Building, Lighting::Day, [9.5, 2.0, 6.0]),
-        (Backdrop::Indoor, Lighting::IndoorMixed, [3.0, 1.0, 1.8]),
-        (Backdrop::Outdoor, Lighting::Day, [20.0, -6.0, 8.8]),
-    ] {
+    let reps = 16u64;
+    // The lower quartile of per-frame CPU times: other jobs on a shared machine inflate some frames.
+    let ms = |f: &mut dyn FnMut()| {
+        f();
+        let mut t: Vec<f64> = (0..reps)
+            .map(|_| {
+                let c0 = cpu_ns().unwrap_or(0);
+                f();
+                (cpu_ns().unwrap_or(0) - c0) as f64 / 1e6
+            })
+            .collect();
+        t.sort_by(f64::total_cmp);
+        t[t.len() / 4]
+    };
+    println!(
+        "lower-quartile CPU ms/frame of {reps} frames, {} threads",
+        rayon::current_num_threads()
+    );
+    for (name, b, l, p0, p1, hfov, pan_rate) in timing_cases() {
         let cfg = SceneConfig::for_scene(b, l);
         let r = Renderer::new(cfg.clone(), 42);
-        let view = aimed_view(p, 54.0, cfg.width, cfg.height);
+        let v0 = aimed_view(p0.position, hfov, cfg.width, cfg.height);
+        let v1 = CameraView {
+            pan: v0.pan + pan_rate * cfg.exposure_s,
+            ..v0
+        };
         let (w, h) = (cfg.width as usize, cfg.height as usize);
-        let (cols, rows) = (w / BG_STEP, h / BG_STEP);
+        let (cols, rows) = (w.div_ceil(BG_STEP), h.div_ceil(BG_STEP));
+        let mid = lerp_view(&v0, &v1, 0.5);
         let mut buf = vec![0.0f32; cols * rows * 3];
-        let t = Instant::now();
-        for _ in 0..3 {
-            r.world.render(&view, &mut buf, cols, rows, BG_STEP);
-        }
-        let bg = t.elapsed().as_secs_f64() / 3.0 * 1e3;
+        let bg = ms(&mut || r.world.render(&mid, &mut buf, cols, rows, BG_STEP));
+        let centre_ray = v1.to_base([v1.focal(), 0.0, 0.0]);
+        let (u, v, _) = v0.project(centre_ray).unwrap();
+        let (du, dv) = ((u - w as f64 / 2.0) / 2.0, (v - h as f64 / 2.0) / 2.0);
+        let clean = buf.clone();
+        let smear = ms(&mut || {
+            buf.copy_from_slice(&clean);
+            post::motion_blur(&mut buf, cols, rows, du, dv)
+        });
+        let copy = ms(&mut || buf.copy_from_slice(&clean));
+        let smear = smear - copy;
+        let mut layer = None;
+        let robot = ms(&mut || layer = r.robot_layer(&v0, &v1, &p0, &p1, Vec::new()));
         let mut out = vec![0u8; w * h * 3];
-        let t = Instant::now();
-        let up = post::Upsampler::new(&buf, cols, rows, BG_STEP, w);
-        post::finish(&mut out, w, 3.0, [1; 32], |y, row| up.row(y, row));
-        let noise = t.elapsed().as_secs_f64() * 1e3;
-        let t = Instant::now();
-        post::jpeg_round_trip(&mut out, w, h, 85);
-        let jpeg = t.elapsed().as_secs_f64() * 1e3;
-        let t = Instant::now();
-        post::motion_blur(&mut buf, cols, rows, 15.0, 2.5);
-        let blur = t.elapsed().as_secs_f64() * 1e3;
-        println!("{b:?}: bg {bg:.1} ms, jpeg {jpeg:.1} ms, upsample+noise {noise:.1} ms, blur(30 px) {blur:.1} ms");
+        let finish = ms(&mut || {
+            let up = post::Upsampler::new(&buf, cols, rows, BG_STEP, w);
+            post::finish(&mut out, w, cfg.noise_sigma, [1; 32], &up, layer.as_ref());
+        });
+        let frame = out.clone();
+        let jpeg = ms(&mut || {
+            out.copy_from_slice(&frame);
+            jpeg::round_trip(&mut out, w, h, cfg.jpeg_quality);
+        });
+        let mut k = 0;
+        let total = ms(&mut || {
+            k += 1;
+            let _ = r.render(k, &v0, &v1, &p0, &p1);
+        });
+        println!(
+            "{name:20} total {total:6.1} | bg {bg:5.1} smear({:4.1} px) {smear:5.1} robot {robot:5.1} upsample+layer+noise {finish:5.1} jpeg {jpeg:5.1}",
+            du.hypot(dv) * 2.0
+        );
     }
 }

@@ -109,6 +109,28 @@ pub(crate) fn add(a: C3, b: C3) -> C3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
+/// e^x for x ≤ 88 to about 2·10⁻⁷·(1 + |x|) relative (a libm call per pixel costs as much as the rest of
+/// the shading): 2^k by the exponent bits times e^r, |r| ≤ ln2/2, by its Taylor series to r⁶.
+/// Results below ~10⁻³⁸ are returned as that (never denormal).
+#[inline]
+pub(crate) fn fast_exp(x: f32) -> f32 {
+    let t = (x * std::f32::consts::LOG2_E).clamp(-126.0, 127.0);
+    let k = ffloor(t + 0.5);
+    let r = (t - k) * std::f32::consts::LN_2;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    p * f32::from_bits(((k as i32 + 127) as u32) << 23)
+}
+
+/// Rounds to nearest and saturates to a byte. Adding 2²³ leaves the rounded integer in the low
+/// mantissa bits, which, unlike a saturating float-to-int cast, compiles to vector code.
+#[inline(always)]
+pub(crate) fn to_u8(x: f32) -> u8 {
+    (x.clamp(0.0, 255.0) + 8_388_608.0).to_bits() as u8
+}
+
 /// A fast atan2 (error below 0.005 rad): texture lookups by azimuth only, never geometry.
 #[inline]
 pub(crate) fn fast_atan2(y: f32, x: f32) -> f32 {
@@ -148,6 +170,18 @@ mod tests {
                 let e = (fast_atan2(s * r, c * r) - s.atan2(c)).abs();
                 assert!(e < 0.005, "angle {a}: error {e}");
             }
+        }
+    }
+
+    #[test]
+    fn fast_exp_is_close_to_std() {
+        for i in 0..=20_000 {
+            let x = -80.0 + i as f32 * (80.0 + 5.0) / 20_000.0;
+            let (got, want) = (fast_exp(x), x.exp());
+            assert!(
+                ((got - want) / want).abs() < 2e-7 * (1.0 + x.abs()),
+                "exp({x}) = {want}, fast_exp gives {got}"
+            );
         }
     }
 
