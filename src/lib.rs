@@ -3,6 +3,7 @@
 //! Ellipse Detection"). Section and equation numbers in comments are the paper's.
 
 pub mod clock;
+pub mod config;
 pub mod control;
 pub mod detect;
 pub mod estimate;

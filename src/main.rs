@@ -2,8 +2,8 @@
 //!
 //! Exit codes: 0 success; 1 a run failed; 2 bad command line (clap); 65 bad input data (a
 //! trajectory file that does not parse); 66 an input file that cannot be read; 73 an output that
-//! cannot be written. (78, EX_CONFIG, is reserved for bad configuration files: the systemd unit
-//! names it in RestartPreventExitStatus.)
+//! cannot be written; 78 a bad configuration file (EX_CONFIG: the systemd unit names it in
+//! RestartPreventExitStatus).
 
 use clap::{Parser, Subcommand, ValueEnum};
 use ptzloc::estimate::localiser::RangeFilter;
@@ -18,6 +18,7 @@ const EXIT_FAILURE: u8 = 1;
 const EXIT_DATAERR: u8 = 65;
 const EXIT_NOINPUT: u8 = 66;
 const EXIT_CANTCREAT: u8 = 73;
+const EXIT_CONFIG: u8 = 78;
 const EXIT_USAGE: u8 = 2;
 
 #[derive(Parser)]
@@ -126,6 +127,9 @@ struct SimArgs {
     /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
     #[arg(long)]
     no_refine: bool,
+    /// Pipeline settings ([detect.traditional], [detect.cnn], [controller]); see board/sim.toml.
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
     /// The filter that feeds outputs (the report always shows every chain).
     #[arg(long, value_enum, default_value = "apf")]
     filter: FilterArg,
@@ -177,6 +181,20 @@ fn sim(a: SimArgs) -> ExitCode {
         Err(e @ ScenarioError::UnknownScenario(_)) => return fail(EXIT_USAGE, e),
         Err(e) => return fail(EXIT_DATAERR, e),
     };
+    let cfg = match &a.config {
+        Some(p) => match ptzloc::config::load(p) {
+            Ok(c) => c,
+            Err(e) => return fail(EXIT_CONFIG, e),
+        },
+        None => ptzloc::config::PipelineConfig::default(),
+    };
+    let mut cnn = cfg.detect.cnn.clone();
+    if a.model.is_some() {
+        cnn.model = a.model.clone();
+    }
+    if a.no_refine {
+        cnn.refine = false;
+    }
     let opts = SimOptions {
         fps: a.fps,
         seed: a.seed,
@@ -185,7 +203,9 @@ fn sim(a: SimArgs) -> ExitCode {
             DetectorArg::Traditional => DetectorChoice::Traditional,
             DetectorArg::Cnn => DetectorChoice::Cnn,
         },
-        cnn: cnn_params(a.model.clone(), a.no_refine),
+        cnn,
+        traditional: cfg.detect.traditional.clone(),
+        controller: cfg.controller.clone(),
         output_filter: match a.filter {
             FilterArg::Apf => RangeFilter::ApfEccentric,
             FilterArg::ApfPaper => RangeFilter::Apf,

@@ -91,3 +91,52 @@ fn detect_reports_each_file_and_fails_at_the_end_for_bad_ones() {
     assert!(lines[2]["error"].is_string());
     assert!(stderr(&o).contains("2 of 3"));
 }
+
+#[test]
+fn bad_configuration_exits_78_naming_file_line_and_key() {
+    let dir = TempDir::new("cli-bad-config");
+    let cases = [
+        (
+            "unknown.toml",
+            "[controller]\nzoom_rule = 3\n",
+            "unknown.toml:2:1",
+            "zoom_rule",
+        ),
+        (
+            "type.toml",
+            "[detect.traditional]\ngreen_min = \"high\"\n",
+            "type.toml:2:",
+            "invalid type",
+        ),
+        (
+            "range.toml",
+            "[controller]\ngain_divisor = 0.5\n",
+            "range.toml",
+            "gain_divisor",
+        ),
+    ];
+    for (name, body, place, needle) in cases {
+        let p = dir.file(name, body);
+        let o = ptzloc(&[
+            "sim",
+            "--config",
+            p.to_str().unwrap(),
+            "--frames",
+            "2",
+            "-q",
+        ]);
+        assert_eq!(o.status.code(), Some(78), "{name}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains(place) && e.contains(needle), "{name}: {e}");
+    }
+    let o = ptzloc(&[
+        "sim",
+        "--config",
+        "/nonexistent/site.toml",
+        "--frames",
+        "2",
+        "-q",
+    ]);
+    assert_eq!(o.status.code(), Some(78));
+    assert!(stderr(&o).contains("/nonexistent/site.toml"));
+}
