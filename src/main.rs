@@ -69,6 +69,30 @@ struct SynthArgs {
     quiet: bool,
 }
 
+/// The CNN detector's options, shared by `sim` and `detect`.
+#[derive(clap::Args)]
+struct CnnArgs {
+    /// The CNN's ONNX model (default: $PTZLOC_MODEL, beside the binary, /usr/share/ptzloc, models/).
+    #[arg(long, value_name = "FILE.onnx")]
+    model: Option<PathBuf>,
+    /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
+    #[arg(long)]
+    no_refine: bool,
+}
+
+impl CnnArgs {
+    /// Applies the command line over the configuration's `[detect.cnn]`.
+    fn over(&self, mut p: ptzloc::detect::cnn::CnnParams) -> ptzloc::detect::cnn::CnnParams {
+        if self.model.is_some() {
+            p.model = self.model.clone();
+        }
+        if self.no_refine {
+            p.refine = false;
+        }
+        p
+    }
+}
+
 #[derive(clap::Args)]
 struct DetectArgs {
     /// Image files (PNG or JPEG).
@@ -77,12 +101,8 @@ struct DetectArgs {
     /// The detector to run.
     #[arg(long, value_enum, default_value = "traditional")]
     detector: DetectorArg,
-    /// The CNN's ONNX model (default: $PTZLOC_MODEL, beside the binary, /usr/share/ptzloc, models/).
-    #[arg(long, value_name = "FILE.onnx")]
-    model: Option<PathBuf>,
-    /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
-    #[arg(long)]
-    no_refine: bool,
+    #[command(flatten)]
+    cnn: CnnArgs,
     /// One JSON object per line: {"file","present","score","u","v","a","b","phi"} or {"file","error"}.
     #[arg(long)]
     json: bool,
@@ -121,12 +141,8 @@ struct SimArgs {
     /// The detector that drives the loop (the CNN, when chosen, has the traditional one in shadow).
     #[arg(long, value_enum, default_value = "traditional")]
     detector: DetectorArg,
-    /// The CNN's ONNX model (default: $PTZLOC_MODEL, beside the binary, /usr/share/ptzloc, models/).
-    #[arg(long, value_name = "FILE.onnx")]
-    model: Option<PathBuf>,
-    /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
-    #[arg(long)]
-    no_refine: bool,
+    #[command(flatten)]
+    cnn: CnnArgs,
     /// Pipeline settings ([detect.traditional], [detect.cnn], [controller]); see board/sim.toml.
     #[arg(long, value_name = "FILE.toml")]
     config: Option<PathBuf>,
@@ -188,13 +204,7 @@ fn sim(a: SimArgs) -> ExitCode {
         },
         None => ptzloc::config::PipelineConfig::default(),
     };
-    let mut cnn = cfg.detect.cnn.clone();
-    if a.model.is_some() {
-        cnn.model = a.model.clone();
-    }
-    if a.no_refine {
-        cnn.refine = false;
-    }
+    let cnn = a.cnn.over(cfg.detect.cnn.clone());
     let opts = SimOptions {
         fps: a.fps,
         seed: a.seed,
@@ -271,7 +281,7 @@ fn detect(a: DetectArgs) -> ExitCode {
             Err(e) => return fail(EXIT_FAILURE, e),
         },
         DetectorArg::Cnn => {
-            match ptzloc::detect::cnn::CnnDetector::new(cnn_params(a.model.clone(), a.no_refine)) {
+            match ptzloc::detect::cnn::CnnDetector::new(a.cnn.over(Default::default())) {
                 Ok(d) => Box::new(d),
                 Err(e) => return fail(EXIT_NOINPUT, e),
             }
@@ -375,13 +385,5 @@ fn synth(a: SynthArgs) -> ExitCode {
             | SynthError::DecodeBackground { .. }),
         ) => fail(EXIT_NOINPUT, e),
         Err(e) => fail(EXIT_CANTCREAT, e),
-    }
-}
-
-fn cnn_params(model: Option<PathBuf>, no_refine: bool) -> ptzloc::detect::cnn::CnnParams {
-    ptzloc::detect::cnn::CnnParams {
-        model,
-        refine: !no_refine,
-        ..Default::default()
     }
 }

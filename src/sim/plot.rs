@@ -137,132 +137,129 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
     }
 
     // 2. Range over time (the paper's Fig. 8): truth, raw size-based ρ and the filters.
-    let p = dir.join("range.png");
-    {
-        let mut buf = vec![255u8; (W * H * 3) as usize];
-        {
-            let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
-            root.fill(&WHITE).map_err(|e| plot_err(&p)(e.to_string()))?;
-            let t_end = run.frames.last().map(|f| f.t_s).unwrap_or(1.0).max(0.1);
-            let truth: Vec<(f64, f64)> = run
-                .frames
-                .iter()
-                .map(|f| (f.t_s, geometry::norm(f.truth_m)))
-                .collect();
-            let yr = bounds(truth.iter().map(|q| q.1));
-            let yr = (yr.0 - 0.3 * (yr.1 - yr.0), yr.1 + 0.3 * (yr.1 - yr.0));
-            let mut chart = ChartBuilder::on(&root)
-                .caption(
-                    format!("{}: range ρ over time", run.scenario),
-                    ("sans-serif", 24),
-                )
-                .margin(15)
-                .x_label_area_size(40)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..t_end, yr.0..yr.1)
-                .map_err(|e| plot_err(&p)(e.to_string()))?;
-            chart
-                .configure_mesh()
-                .x_desc("t (s)")
-                .y_desc("ρ (m)")
-                .draw()
-                .map_err(|e| plot_err(&p)(e.to_string()))?;
-            chart
-                .draw_series(LineSeries::new(truth, BLACK.stroke_width(2)))
-                .map_err(|e| plot_err(&p)(e.to_string()))?
-                .label("truth")
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
-            for (i, name) in run.rows.iter().enumerate() {
-                let pts: Vec<(f64, f64)> = run
-                    .frames
-                    .iter()
-                    .filter_map(|f| {
-                        f.estimates[i]
-                            .as_ref()
-                            .map(|e| (f.t_s, e.rho_m.clamp(yr.0, yr.1)))
-                    })
-                    .collect();
-                let c = PALETTE[i % PALETTE.len()];
-                chart
-                    .draw_series(LineSeries::new(pts, c.stroke_width(1)))
-                    .map_err(|e| plot_err(&p)(e.to_string()))?
-                    .label(name.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 16))
-                .draw()
-                .map_err(|e| plot_err(&p)(e.to_string()))?;
-            root.present().map_err(|e| plot_err(&p)(e.to_string()))?;
-        }
-        save(&p, buf)?;
-        written.push(p);
+    let t_end = run.frames.last().map(|f| f.t_s).unwrap_or(1.0).max(0.1);
+    let truth: Vec<(f64, f64)> = run
+        .frames
+        .iter()
+        .map(|f| (f.t_s, geometry::norm(f.truth_m)))
+        .collect();
+    let yr = bounds(truth.iter().map(|q| q.1));
+    let yr = (yr.0 - 0.3 * (yr.1 - yr.0), yr.1 + 0.3 * (yr.1 - yr.0));
+    let mut series = vec![("truth".to_string(), BLACK, 2, truth)];
+    for (i, name) in run.rows.iter().enumerate() {
+        let pts = run
+            .frames
+            .iter()
+            .filter_map(|f| {
+                f.estimates[i]
+                    .as_ref()
+                    .map(|e| (f.t_s, e.rho_m.clamp(yr.0, yr.1)))
+            })
+            .collect();
+        series.push((name.clone(), PALETTE[i % PALETTE.len()], 1, pts));
     }
+    let p = dir.join("range.png");
+    time_chart(
+        &p,
+        &format!("{}: range ρ over time", run.scenario),
+        "ρ (m)",
+        t_end,
+        yr,
+        series,
+    )?;
+    written.push(p);
 
     // 3. 3D error over time per chain.
-    let p = dir.join("error.png");
-    {
-        let mut buf = vec![255u8; (W * H * 3) as usize];
-        {
-            let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
-            root.fill(&WHITE).map_err(|e| plot_err(&p)(e.to_string()))?;
-            let t_end = run.frames.last().map(|f| f.t_s).unwrap_or(1.0).max(0.1);
-            let series: Vec<Vec<(f64, f64)>> = (0..run.rows.len())
-                .map(|i| {
-                    run.frames
-                        .iter()
-                        .filter_map(|f| {
-                            f.estimates[i].as_ref().map(|e| {
-                                (
-                                    f.t_s,
-                                    geometry::norm(geometry::sub(e.position_m, f.truth_m)),
-                                )
-                            })
-                        })
-                        .collect()
+    let series: Vec<(String, RGBColor, u32, Vec<(f64, f64)>)> = run
+        .rows
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let pts = run
+                .frames
+                .iter()
+                .filter_map(|f| {
+                    f.estimates[i].as_ref().map(|e| {
+                        (
+                            f.t_s,
+                            geometry::norm(geometry::sub(e.position_m, f.truth_m)),
+                        )
+                    })
                 })
                 .collect();
-            // Outliers of a struggling chain would flatten the others: cap the axis at 3 m.
-            let ymax = bounds(series.iter().flatten().map(|q| q.1)).1.min(3.0);
-            let mut chart = ChartBuilder::on(&root)
-                .caption(
-                    format!("{}: 3D error over time", run.scenario),
-                    ("sans-serif", 24),
-                )
-                .margin(15)
-                .x_label_area_size(40)
-                .y_label_area_size(60)
-                .build_cartesian_2d(0.0..t_end, 0.0..ymax)
-                .map_err(|e| plot_err(&p)(e.to_string()))?;
-            chart
-                .configure_mesh()
-                .x_desc("t (s)")
-                .y_desc("|error| (m)")
-                .draw()
-                .map_err(|e| plot_err(&p)(e.to_string()))?;
-            for (i, (name, pts)) in run.rows.iter().zip(series).enumerate() {
-                let c = PALETTE[i % PALETTE.len()];
-                let pts: Vec<(f64, f64)> = pts.into_iter().map(|(t, e)| (t, e.min(ymax))).collect();
-                chart
-                    .draw_series(LineSeries::new(pts, c.stroke_width(1)))
-                    .map_err(|e| plot_err(&p)(e.to_string()))?
-                    .label(name.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
-            }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 16))
-                .draw()
-                .map_err(|e| plot_err(&p)(e.to_string()))?;
-            root.present().map_err(|e| plot_err(&p)(e.to_string()))?;
-        }
-        save(&p, buf)?;
-        written.push(p);
-    }
+            (name.clone(), PALETTE[i % PALETTE.len()], 1, pts)
+        })
+        .collect();
+    // Outliers of a struggling chain would flatten the others: cap the axis at 3 m.
+    let ymax = bounds(series.iter().flat_map(|s| s.3.iter().map(|q| q.1)))
+        .1
+        .min(3.0);
+    let series = series
+        .into_iter()
+        .map(|(n, c, w, pts)| {
+            (
+                n,
+                c,
+                w,
+                pts.into_iter().map(|(t, e)| (t, e.min(ymax))).collect(),
+            )
+        })
+        .collect();
+    let p = dir.join("error.png");
+    time_chart(
+        &p,
+        &format!("{}: 3D error over time", run.scenario),
+        "|error| (m)",
+        t_end,
+        (0.0, ymax),
+        series,
+    )?;
+    written.push(p);
     Ok(written)
+}
+
+/// A chart of series over time: (label, colour, stroke width, points).
+fn time_chart(
+    p: &Path,
+    title: &str,
+    y_desc: &str,
+    t_end: f64,
+    y_range: (f64, f64),
+    series: Vec<(String, RGBColor, u32, Vec<(f64, f64)>)>,
+) -> Result<(), OutError> {
+    let e = plot_err(p);
+    let mut buf = vec![255u8; (W * H * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 24))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end, y_range.0..y_range.1)
+            .map_err(|x| e(x.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(y_desc)
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        for (label, c, width, pts) in series {
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(width)))
+                .map_err(|x| e(x.to_string()))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()
+            .map_err(|x| e(x.to_string()))?;
+        root.present().map_err(|x| e(x.to_string()))?;
+    }
+    save(p, buf)
 }
