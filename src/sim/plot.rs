@@ -170,7 +170,7 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
     written.push(p);
 
     // 3. 3D error over time per chain.
-    let series: Vec<(String, RGBColor, u32, Vec<(f64, f64)>)> = run
+    let series: Vec<Series> = run
         .rows
         .iter()
         .enumerate()
@@ -218,14 +218,17 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
     Ok(written)
 }
 
-/// A chart of series over time: (label, colour, stroke width, points).
+/// One line of a chart: label, colour, stroke width, points.
+type Series = (String, RGBColor, u32, Vec<(f64, f64)>);
+
+/// A chart of series over time.
 fn time_chart(
     p: &Path,
     title: &str,
     y_desc: &str,
     t_end: f64,
     y_range: (f64, f64),
-    series: Vec<(String, RGBColor, u32, Vec<(f64, f64)>)>,
+    series: Vec<Series>,
 ) -> Result<(), OutError> {
     let e = plot_err(p);
     let mut buf = vec![255u8; (W * H * 3) as usize];
