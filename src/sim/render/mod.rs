@@ -186,6 +186,9 @@ fn lerp_view(a: &CameraView, b: &CameraView, t: f64) -> CameraView {
 const BG_STEP: usize = 2;
 /// Most exposure instants sampled for the LEDs' motion blur.
 const MAX_LED_SAMPLES: usize = 48;
+/// Veiling glare at night per unit of a bead's core light above saturation, as a fraction of
+/// the LED colour at the halo's peak.
+const BLOOM_GAIN: f32 = 0.06;
 /// Most instants for the airframe (its edges matter less than the LEDs').
 const MAX_BODY_SAMPLES: usize = 4;
 
@@ -345,14 +348,11 @@ impl Renderer {
         };
         let samples = instants(k_led);
         let body_samples = instants(k_led.min(MAX_BODY_SAMPLES));
-        let mirror = match (self.cfg.backdrop, self.cfg.lighting) {
-            (Backdrop::Indoor, Lighting::Dark) => Some((scene::ROOM_Z.0 as f64, 0.10)),
-            (Backdrop::Indoor, _) => Some((scene::ROOM_Z.0 as f64, 0.04)),
-            _ => None,
-        };
+        let mirrors = self.mirrors();
+        let night = self.world.is_night();
         let rect = self
             .robot
-            .footprint(&samples, self.cfg.exposure_s, mirror.map(|m| m.0))?;
+            .footprint(&samples, self.cfg.exposure_s, &mirrors, night)?;
         let mut c = robot::Canvas::new(rect, buf);
         let led = self.cfg.led_rgb.map(|c| c as f32);
         let e = (self.cfg.exposure_s / 0.02) as f32;
@@ -366,9 +366,45 @@ impl Renderer {
             &samples,
             self.cfg.led_rgb,
             self.cfg.exposure_s,
-            mirror,
+            &mirrors,
+            if night { BLOOM_GAIN } else { 0.0 },
         );
         Some(c)
+    }
+
+    /// The reflectors indoors: the glossy floor, the glass ceiling (z = 3.8) and the wall
+    /// glazing. The beads face outwards and down, so the ceiling mirrors them only when its
+    /// mirrored eye is below the ring plane (never in the room's flight area); the walls'
+    /// windows do, close to the real ring.
+    fn mirrors(&self) -> Vec<robot::Mirror> {
+        use robot::{Mirror, MirrorKind};
+        if self.cfg.backdrop != Backdrop::Indoor {
+            return Vec::new();
+        }
+        let floor_gain = if self.world.is_night() { 0.10 } else { 0.04 };
+        let (x0, x1) = (scene::ROOM_X.0 as f64, scene::ROOM_X.1 as f64);
+        let ry = scene::ROOM_Y as f64;
+        let mut m = vec![
+            Mirror {
+                axis: 2,
+                at: scene::ROOM_Z.0 as f64,
+                rect: None,
+                kind: MirrorKind::Glossy { gain: floor_gain },
+            },
+            Mirror {
+                axis: 2,
+                at: scene::ROOM_Z.1 as f64,
+                rect: Some([x0, x1, -ry, ry]),
+                kind: MirrorKind::Glass,
+            },
+        ];
+        m.extend(scene::WINDOWS.iter().map(|&(axis, at, r)| Mirror {
+            axis,
+            at: at as f64,
+            rect: Some(r.map(|v| v as f64)),
+            kind: MirrorKind::Glass,
+        }));
+        m
     }
 
     /// How far (pixels) the ring's centre and rim move over the exposure.

@@ -76,6 +76,73 @@ fn sphere_rect(view: &CameraView, c: Vec3, radius: f64, margin: f64) -> Option<[
     ])
 }
 
+/// How strongly an LED's veiling glare (bloom) spreads: σ as a multiple of its glow σ.
+pub(crate) const BLOOM_SIGMA_SCALE: f64 = 4.0;
+
+/// What a flat reflector in the scene does with the LEDs' light.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum MirrorKind {
+    /// Glossy tiles: a dim image spread wide, `gain` of the glow.
+    Glossy { gain: f32 },
+    /// Double glazing with a dark outside: a sharp image (slightly softened by the panes) whose
+    /// strength is the Fresnel reflectance of two air–glass faces at the angle of incidence.
+    Glass,
+}
+
+/// A plane `base[axis] = at` that mirrors the LEDs where the camera's ray crosses it inside
+/// `rect` (the other two base coordinates in axis order, [a0, a1, b0, b1]; None = everywhere).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Mirror {
+    pub(crate) axis: usize,
+    pub(crate) at: f64,
+    pub(crate) rect: Option<[f64; 4]>,
+    pub(crate) kind: MirrorKind,
+}
+
+impl Mirror {
+    fn reflect(&self, mut p: Vec3) -> Vec3 {
+        p[self.axis] = 2.0 * self.at - p[self.axis];
+        p
+    }
+
+    /// The camera (base origin) mirrored: the eye from which the LEDs' image is seen.
+    fn eye(&self) -> Vec3 {
+        self.reflect([0.0; 3])
+    }
+
+    /// Whether the camera's ray to the mirror image `q` crosses the plane inside `rect`, grown by
+    /// `margin` metres.
+    fn sees(&self, q: Vec3, margin: f64) -> bool {
+        let s = self.at / q[self.axis];
+        if !(s > 0.0 && s < 1.0) {
+            return false;
+        }
+        let Some([a0, a1, b0, b1]) = self.rect else {
+            return true;
+        };
+        let (ia, ib) = match self.axis {
+            0 => (1, 2),
+            1 => (0, 2),
+            _ => (0, 1),
+        };
+        let (a, b) = (q[ia] * s, q[ib] * s);
+        a >= a0 - margin && a <= a1 + margin && b >= b0 - margin && b <= b1 + margin
+    }
+
+    /// Reflectance towards the camera for the image point `q`.
+    fn gain(&self, q: Vec3) -> f32 {
+        match self.kind {
+            MirrorKind::Glossy { gain } => gain,
+            MirrorKind::Glass => {
+                // Schlick's approximation of Fresnel, R0 = 0.04 per face (n ≈ 1.5), two faces.
+                let cos = (q[self.axis].abs() / geometry::norm(q)).clamp(0.0, 1.0);
+                let r0 = 0.04;
+                (2.0 * (r0 + (1.0 - r0) * (1.0 - cos).powi(5))).min(1.0) as f32
+            }
+        }
+    }
+}
+
 /// The airframe and ring of one robot.
 #[derive(Debug, Clone)]
 pub(crate) struct Robot {
@@ -325,13 +392,15 @@ impl Robot {
         self.led_weights_towards(pose, [0.0, 0.0, 0.0], true)
     }
 
-    /// The frame rectangle the robot (airframe, LED glow and, with `mirror_z`, its reflection in
-    /// a floor at that height) can touch over these exposure instants, clipped to the frame.
+    /// The frame rectangle the robot (airframe, LED glow or, with `bloom`, its wider glare, and
+    /// its images in `mirrors` that can be seen) can touch over these exposure instants, clipped
+    /// to the frame.
     pub(crate) fn footprint(
         &self,
         samples: &[(CameraView, RobotPose)],
         exposure_s: f64,
-        mirror_z: Option<f64>,
+        mirrors: &[Mirror],
+        bloom: bool,
     ) -> Option<[usize; 4]> {
         let mut acc: Option<[i64; 4]> = None;
         let mut grow = |r: [i64; 4]| {
@@ -347,14 +416,23 @@ impl Robot {
         };
         for (view, pose) in samples {
             let depth = view.project(pose.position).map_or(1.0, |p| p.2.max(0.1));
-            let reach = 3.0 * 2.0 * glow_sigma(view.focal(), depth, exposure_s) + 3.0;
+            let spread = if bloom { BLOOM_SIGMA_SCALE } else { 2.0 };
+            let reach = 3.0 * spread * glow_sigma(view.focal(), depth, exposure_s) + 3.0;
             if let Some(r) = sphere_rect(view, pose.position, BOUND_R, reach) {
                 grow(r);
             }
-            if let Some(zf) = mirror_z {
-                let mut m = pose.position;
-                m[2] = 2.0 * zf - m[2];
-                if let Some(r) = sphere_rect(view, m, BOUND_R, 3.0 * reach) {
+            for m in mirrors {
+                let q = m.reflect(pose.position);
+                // Only images that can show: seen through the glass and lit by some bead.
+                if !m.sees(q, BOUND_R)
+                    || !self
+                        .led_weights_towards(pose, m.eye(), false)
+                        .iter()
+                        .any(|&w| w > 0.02)
+                {
+                    continue;
+                }
+                if let Some(r) = sphere_rect(view, q, BOUND_R, 3.0 * reach) {
                     grow(r);
                 }
             }
@@ -576,7 +654,8 @@ impl Robot {
         samples: &[(CameraView, RobotPose)],
         led_rgb: [u8; 3],
         exposure_s: f64,
-        mirror_floor_z: Option<(f64, f32)>,
+        mirrors: &[Mirror],
+        bloom: f32,
     ) {
         use rayon::prelude::*;
         if samples.is_empty() {
@@ -625,38 +704,89 @@ impl Robot {
                         0.8 * w,
                     ));
                 }
-                if let Some((zf, gain)) = mirror_floor_z {
-                    // Glossy floor: the ring mirrored in z = zf, dim and spread.
-                    let eye = [0.0, 0.0, 2.0 * zf];
-                    let weights = self.led_weights_towards(pose, eye, false);
+                for m in mirrors {
+                    // Glass mirrors the airframe too (it hides beads from the mirrored eye).
+                    let glass = matches!(m.kind, MirrorKind::Glass);
+                    let weights = self.led_weights_towards(pose, m.eye(), glass);
                     for (&(p, _), &w) in self.leds.iter().zip(&weights) {
                         if w <= 0.02 {
                             continue;
                         }
-                        let mut pb = geometry::add(pose.position, rot(&r, p));
-                        pb[2] = 2.0 * zf - pb[2];
+                        let pb = m.reflect(geometry::add(pose.position, rot(&r, p)));
+                        if !m.sees(pb, 0.0) {
+                            continue;
+                        }
                         let Some((u, v, depth)) = view.project(pb) else {
                             continue;
                         };
-                        let sg = 2.0 * glow_sigma(f, depth, exposure_s) + 1.5;
-                        let w = w as f32 * k * e_lin * gain;
-                        out.extend(Splat::new(
-                            [cx0, cy0, cw, ch],
-                            u,
-                            v,
-                            1.0,
-                            led,
-                            0.0,
-                            sg,
-                            led,
-                            w,
-                        ));
+                        let w = w as f32 * k * e_lin * m.gain(pb);
+                        let sg = glow_sigma(f, depth, exposure_s);
+                        let splat = if glass {
+                            // The panes are not perfectly flat: a little softer than the bead.
+                            let sc = (0.8 * f * BEAD_R / depth).max(0.55) + 0.4;
+                            Splat::new(
+                                [cx0, cy0, cw, ch],
+                                u,
+                                v,
+                                sc,
+                                core_rgb,
+                                2.5 * w,
+                                sg + 0.6,
+                                led,
+                                0.8 * w,
+                            )
+                        } else {
+                            // Glossy floor: dim and spread.
+                            Splat::new(
+                                [cx0, cy0, cw, ch],
+                                u,
+                                v,
+                                1.0,
+                                led,
+                                0.0,
+                                2.0 * sg + 1.5,
+                                led,
+                                w,
+                            )
+                        };
+                        out.extend(splat);
                     }
                 }
                 out
             })
             .collect();
-        let splats: Vec<Splat> = per_sample.into_iter().flatten().collect();
+        let mut splats: Vec<Splat> = per_sample.into_iter().flatten().collect();
+        if bloom > 0.0 {
+            // Veiling glare of the clipped cores (lens and sensor scatter, visible at night's
+            // long exposure): a faint wide halo per bead in the LED's colour, drawn once at
+            // mid-exposure since it is much wider than the motion within it.
+            let (view, pose) = &samples[samples.len() / 2];
+            let r = rotation(pose);
+            let f = view.focal();
+            for (&(p, _), &w) in self.leds.iter().zip(&self.led_weights(pose)) {
+                if w <= 0.02 {
+                    continue;
+                }
+                let pb = geometry::add(pose.position, rot(&r, p));
+                let Some((u, v, depth)) = view.project(pb) else {
+                    continue;
+                };
+                let sg = BLOOM_SIGMA_SCALE * glow_sigma(f, depth, exposure_s);
+                // Proportional to the light above saturation in the core (2.5·w·e of full scale).
+                let over = (2.5 * w as f32 * e_lin - 1.0).max(0.0);
+                splats.extend(Splat::new(
+                    [cx0, cy0, cw, ch],
+                    u,
+                    v,
+                    1.0,
+                    led,
+                    0.0,
+                    sg,
+                    led,
+                    bloom * over,
+                ));
+            }
+        }
         // Bands of rows in parallel, each adding the splats that reach it.
         const BAND: usize = 8;
         canvas

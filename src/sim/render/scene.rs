@@ -21,6 +21,16 @@ pub(crate) const GROUND_Z: f32 = -1.2;
 pub(crate) const ROOM_X: (f32, f32) = (-0.5, 5.5);
 pub(crate) const ROOM_Y: f32 = 3.0;
 pub(crate) const ROOM_Z: (f32, f32) = (-0.3, 3.8);
+/// Glazing in the indoor room's walls, dark outside at night so it mirrors the room: (plane axis,
+/// plane coordinate, [a0, a1, b0, b1]) with (a, b) the plane's other two coordinates in axis
+/// order. A ribbon window above the far wall's shelving, the door's glazed panel, a window in
+/// each side wall; placed where the flight area's mirror images fall.
+pub(crate) const WINDOWS: [(usize, f32, [f32; 4]); 4] = [
+    (0, ROOM_X.1, [-2.8, 1.1, 1.52, 1.95]),
+    (0, ROOM_X.1, [1.3, 2.1, 0.9, 1.7]),
+    (1, -ROOM_Y, [0.6, 3.1, 0.8, 2.6]),
+    (1, ROOM_Y, [3.8, 5.3, 0.8, 2.6]),
+];
 const FACADE_X: f32 = 14.0;
 const NET_X: f32 = 12.5;
 const NET_TOP: f32 = 14.0;
@@ -674,6 +684,10 @@ impl World {
             0.92 + 0.1 * vnoise(p[0], p[2], self.salt ^ 5) + 0.06 * grain(p[0], p[2], 0.03, 1),
         );
         let mut glow = [0.0f32; 3];
+        let wall_y = if left { ROOM_Y } else { -ROOM_Y };
+        if let Some(g) = self.window(1, wall_y, p[0], p[2], t) {
+            c = g;
+        }
         for q in &self.side_patches {
             if (q.salt % 2 == 0) == left && q.contains(p[0], p[2]) {
                 if q.glow > 0.0 {
@@ -723,6 +737,9 @@ impl World {
                 line_cov(z - ROOM_Z.0, 0.6, 0.03, fp).max(line_cov(y + 2.75, 1.1, 0.04, fp));
             c = mix(mul(c, 0.55), [45.0, 60.0, 95.0], shelf);
         }
+        if let Some(g) = self.window(0, ROOM_X.1, y, z, fp) {
+            c = g;
+        }
         for p in &self.facade_patches {
             if p.contains(y, z) {
                 if p.glow > 0.0 {
@@ -751,6 +768,26 @@ impl World {
             }
         }
         add(mul(c, amb), glow)
+    }
+
+    /// The surface colour (before `ambient`) of wall glazing at plane coordinates (a, b), if any:
+    /// a thin frame, then glass that shows the dark outside at night (the LEDs' mirror images
+    /// are added by the robot layer) or a bright overcast outside by day.
+    fn window(&self, axis: usize, at: f32, a: f32, b: f32, fp: f32) -> Option<C3> {
+        let &(_, _, [a0, a1, b0, b1]) = WINDOWS
+            .iter()
+            .find(|w| w.0 == axis && w.1 == at && in_rect(a, b, w.2[0], w.2[1], w.2[2], w.2[3]))?;
+        let edge = (a - a0).min(a1 - a).min(b - b0).min(b1 - b);
+        // A 4 cm frame, its inner edge box-filtered over the pixel footprint.
+        let frame = ((0.04 - edge) / fp.max(1e-4) + 0.5).clamp(0.0, 1.0);
+        // Glass is lit by what is outside, not by the room: divide out `ambient`.
+        let outside: C3 = if self.night {
+            [4.0, 5.0, 8.0]
+        } else {
+            [150.0, 153.0, 158.0]
+        };
+        let glass = mul(outside, 1.0 / self.ambient.max(1e-3));
+        Some(mix(glass, [55.0, 55.0, 58.0], frame))
     }
 
     fn glass_ceiling(&self, p: [f32; 3], t: f32, d: [f32; 3], inv_len: f32) -> C3 {

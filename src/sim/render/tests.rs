@@ -562,3 +562,90 @@ fn stage_timing() {
         );
     }
 }
+
+/// Mean green excess G − max(R, B) at the frame positions `at` (nearest pixel).
+fn green_excess_at(img: &RgbImage, at: &[(f64, f64)]) -> f64 {
+    let vals: Vec<f64> = at
+        .iter()
+        .map(|&(u, v)| {
+            let p = img.get_pixel(u as u32, v as u32);
+            p[1] as f64 - p[0].max(p[2]) as f64
+        })
+        .collect();
+    vals.iter().sum::<f64>() / vals.len().max(1) as f64
+}
+
+#[test]
+fn dark_room_window_mirrors_the_ring_and_the_day_facade_does_not() {
+    // Ring near the far wall: its image in the ribbon window (x = 5.5) lies just below it.
+    let pose = RobotPose::level([5.0, -1.0, 1.85]);
+    let (w, h) = (640, 360);
+    let view = aimed_view([5.5, -1.0, 1.75], 24.21, w, h);
+    let rr = 0.15;
+    let real = view.project(pose.position).unwrap();
+    let real_r = view.focal() * rr / real.2;
+    // Mirrored bead positions that lie clear of the real ring's glow.
+    let mirrored: Vec<(f64, f64)> = (0..56)
+        .filter_map(|i| {
+            let a = std::f64::consts::TAU * (i as f64 + 0.5) / 56.0;
+            let p = [
+                11.0 - (pose.position[0] + rr * a.cos()),
+                pose.position[1] + rr * a.sin(),
+                pose.position[2],
+            ];
+            let (u, v, _) = view.project(p)?;
+            let clear = (u - real.0).hypot(v - real.1) > real_r + 12.0;
+            let inside = u >= 0.0 && v >= 0.0 && u < w as f64 && v < h as f64;
+            (clear && inside).then_some((u, v))
+        })
+        .collect();
+    assert!(
+        mirrored.len() >= 20,
+        "only {} mirrored beads clear",
+        mirrored.len()
+    );
+    let dark = Renderer::new(clean(Backdrop::Indoor, Lighting::Dark, w, h), 3);
+    let img = render_still(&dark, 0, &view, &pose);
+    let g_dark = green_excess_at(&img, &mirrored);
+    let day = Renderer::new(clean(Backdrop::Building, Lighting::Day, w, h), 3);
+    let g_day = green_excess_at(&render_still(&day, 0, &view, &pose), &mirrored);
+    // A bead's image through ~8 % glass still carries ~100 levels of green at its core; the day
+    // facade is grey there.
+    assert!(
+        g_dark >= 40.0,
+        "green excess at the mirror image {g_dark:.1} in the dark room"
+    );
+    assert!(
+        g_day <= 15.0,
+        "green excess {g_day:.1} at the same pixels by day outdoors"
+    );
+}
+
+#[test]
+fn night_bloom_widens_the_ring_beyond_its_glow() {
+    // Far from the ring line the dark frame holds LED-coloured glare; by day it does not.
+    let pose = RobotPose::level([3.0, 0.5, 1.8]);
+    let (w, h) = (640, 360);
+    let view = aimed_view(pose.position, 24.21, w, h);
+    let (u, v, depth) = view.project(pose.position).unwrap();
+    let r_px = view.focal() * 0.15 / depth;
+    // Points on a circle 10 px outside the ring's image (several glow σ, about one bloom σ).
+    let ring: Vec<(f64, f64)> = (0..72)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / 72.0;
+            (u + (r_px + 10.0) * a.cos(), v + (r_px + 10.0) * a.sin())
+        })
+        .collect();
+    let dark = Renderer::new(clean(Backdrop::Indoor, Lighting::Dark, w, h), 3);
+    let g_dark = green_excess_at(&render_still(&dark, 0, &view, &pose), &ring);
+    let mixed = Renderer::new(clean(Backdrop::Indoor, Lighting::IndoorMixed, w, h), 3);
+    let g_mixed = green_excess_at(&render_still(&mixed, 0, &view, &pose), &ring);
+    assert!(
+        g_dark >= 8.0,
+        "glare {g_dark:.1} levels outside the ring at night"
+    );
+    assert!(
+        g_dark > g_mixed + 5.0,
+        "night {g_dark:.1} vs day {g_mixed:.1}"
+    );
+}
