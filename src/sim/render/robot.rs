@@ -850,7 +850,9 @@ impl Splat {
             [0; 4]
         };
         for k in 0..2 {
-            core_win[k] = core_win[k].max(glow_win[k]);
+            // Inside the glow window on both ends: a core wider than the glow (a softened
+            // mirror image close up) may otherwise start beyond the canvas.
+            core_win[k] = core_win[k].max(glow_win[k]).min(glow_win[k + 2]);
             core_win[k + 2] = core_win[k + 2].min(glow_win[k + 2]).max(core_win[k]);
         }
         let ic = (-0.5 / (sc * sc)) as f32;
