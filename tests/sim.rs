@@ -99,7 +99,11 @@ fn csv_trajectory_runs_and_json_has_the_documented_keys() {
     }
     assert_eq!(v["frames_delivered"], 25);
     let rows = v["rows"].as_array().unwrap();
-    assert_eq!(rows.len(), 8);
+    assert_eq!(
+        rows.len(),
+        9,
+        "the report rows of runner::report_rows, the traditional and the unrefined chain"
+    );
     for key in [
         "name",
         "estimates",
