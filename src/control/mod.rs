@@ -18,7 +18,7 @@ pub enum ControlError {
 }
 
 /// The controller's tunables, with the paper's values as defaults.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerParams {
     /// ROI side in full-frame pixels (§III-D.1: 448).
@@ -301,7 +301,7 @@ impl Controller {
         if !self.started {
             cmds.extend(self.start());
         }
-        let p = self.params.clone();
+        let p = self.params;
         let view = self.view(pose);
         match detection {
             Some(det) => {

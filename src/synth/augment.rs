@@ -8,7 +8,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::canvas::{span, Canvas, Mask, Rgb};
+use super::canvas::{rect_coverage, Canvas, Mask, Rgb};
 use super::ring::Ring;
 use crate::types::RgbImage;
 
@@ -246,32 +246,21 @@ pub(crate) fn occlusions(
         let base = [rng.gen::<f32>(), rng.gen::<f32>(), rng.gen::<f32>()];
         let amp = rng.gen_range(0.0f32..0.5);
         let (ox, oy) = (rng.gen_range(-0.5..0.5) * s, rng.gen_range(-0.5..0.5) * s);
-        let (sn, cs) = ang.sin_cos();
-        let r = hw.hypot(hh) + 1.0;
-        let (x0, x1) = span(c[0], r, cv.w);
-        let (y0, y1) = span(c[1], r, cv.h);
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let (dx, dy) = (x as f64 + 0.5 - c[0], y as f64 + 0.5 - c[1]);
-                let d = (hw - (cs * dx + sn * dy).abs()).min(hh - (-sn * dx + cs * dy).abs());
-                let cov = (d + 0.5).clamp(0.0, 1.0) as f32;
-                if cov <= 0.0 {
-                    continue;
-                }
-                let col = match kind {
-                    0 => {
-                        let mut p = base;
-                        for v in &mut p {
-                            *v = (*v + amp * (rng.gen::<f32>() - 0.5)).clamp(0.0, 1.0);
-                        }
-                        p
+        let (w, h) = (cv.w, cv.h);
+        rect_coverage(c, hw, hh, ang, w, h, |x, y, cov| {
+            let col = match kind {
+                0 => {
+                    let mut p = base;
+                    for v in &mut p {
+                        *v = (*v + amp * (rng.gen::<f32>() - 0.5)).clamp(0.0, 1.0);
                     }
-                    1 => base,
-                    _ => clean.sample((x as f64 + 0.5 + ox) as f32, (y as f64 + 0.5 + oy) as f32),
-                };
-                cv.blend(y * cv.w + x, col, cov);
-            }
-        }
+                    p
+                }
+                1 => base,
+                _ => clean.sample((x as f64 + 0.5 + ox) as f32, (y as f64 + 0.5 + oy) as f32),
+            };
+            cv.blend(y * w + x, col, cov);
+        });
     }
 }
 

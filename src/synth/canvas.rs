@@ -26,6 +26,35 @@ pub(crate) struct Mask {
 }
 
 /// Integer pixel range [lo, hi) covering the real interval [c − r, c + r], clipped to [0, n).
+/// Calls `f(x, y, coverage)` for every pixel of a `w`×`h` image that a rectangle of half-sizes
+/// (hw, hh) centred at `c` and rotated by `ang` covers, in row order, coverage antialiased.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn rect_coverage(
+    c: [f64; 2],
+    hw: f64,
+    hh: f64,
+    ang: f64,
+    w: usize,
+    h: usize,
+    mut f: impl FnMut(usize, usize, f32),
+) {
+    let (s, co) = ang.sin_cos();
+    let r = hw.hypot(hh) + 1.0;
+    let (x0, x1) = span(c[0], r, w);
+    let (y0, y1) = span(c[1], r, h);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let (dx, dy) = (x as f64 + 0.5 - c[0], y as f64 + 0.5 - c[1]);
+            let (xr, yr) = (co * dx + s * dy, -s * dx + co * dy);
+            let d = (hw - xr.abs()).min(hh - yr.abs());
+            let cov = (d + 0.5).clamp(0.0, 1.0) as f32;
+            if cov > 0.0 {
+                f(x, y, cov);
+            }
+        }
+    }
+}
+
 pub(crate) fn span(c: f64, r: f64, n: usize) -> (usize, usize) {
     let lo = (c - r).floor().max(0.0);
     let hi = (c + r).ceil().min(n as f64);
@@ -132,21 +161,10 @@ impl Canvas {
     /// Filled rectangle of half-sizes (hw, hh) rotated by `ang`, antialiased.
     #[allow(clippy::too_many_arguments)]
     pub fn fill_rect(&mut self, c: [f64; 2], hw: f64, hh: f64, ang: f64, col: Rgb, alpha: f32) {
-        let (s, co) = ang.sin_cos();
-        let r = hw.hypot(hh) + 1.0;
-        let (x0, x1) = span(c[0], r, self.w);
-        let (y0, y1) = span(c[1], r, self.h);
-        for y in y0..y1 {
-            for x in x0..x1 {
-                let (dx, dy) = (x as f64 + 0.5 - c[0], y as f64 + 0.5 - c[1]);
-                let (xr, yr) = (co * dx + s * dy, -s * dx + co * dy);
-                let d = (hw - xr.abs()).min(hh - yr.abs());
-                let cov = (d + 0.5).clamp(0.0, 1.0) as f32;
-                if cov > 0.0 {
-                    self.blend(y * self.w + x, col, alpha * cov);
-                }
-            }
-        }
+        let w = self.w;
+        rect_coverage(c, hw, hh, ang, self.w, self.h, |x, y, cov| {
+            self.blend(y * w + x, col, alpha * cov)
+        });
     }
 
     /// A stroke along a polyline with half-width `hw`, antialiased (coverage of the union).
