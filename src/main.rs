@@ -215,7 +215,7 @@ fn sim(a: SimArgs) -> ExitCode {
         },
         cnn,
         traditional: cfg.detect.traditional.clone(),
-        controller: cfg.controller.clone(),
+        controller: cfg.controller,
         output_filter: match a.filter {
             FilterArg::Apf => RangeFilter::ApfEccentric,
             FilterArg::ApfPaper => RangeFilter::Apf,

@@ -244,8 +244,7 @@ pub fn run(
     let zoom_table: ZoomTable = ptz_params.zoom_table.clone();
     let head = VirtualPtz::new(ptz_params, Arc::new(clock.clone()));
     let mut camera: Box<dyn PtzCamera> = Box::new(head.clone());
-    let mut controller =
-        Controller::new(o.controller.clone(), zoom_table.clone(), o.width, o.height)?;
+    let mut controller = Controller::new(o.controller, zoom_table.clone(), o.width, o.height)?;
     let mut scene = SceneConfig::for_scene(scenario.backdrop, scenario.lighting);
     scene.width = o.width;
     scene.height = o.height;
