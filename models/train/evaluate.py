@@ -11,12 +11,18 @@ a errors and median b error on ring images in pixels of a 448-px ROI, median
 phi error in degrees on non-circular rings, and latency per image (median and
 90th percentile over --repeat calls after a warm-up) in milliseconds.
 Images are prepared exactly as dataset.INPUT_SPEC says.
+
+With ``--ptzloc BIN`` it also runs the product's detector (``ptzloc detect --json``, tract, the
+Rust resize, with and without the sub-pixel refinement) on the same images, once per ONNX file,
+and reports the same metrics: the figures of the shipped pipeline rather than of the network.
+Use a held-out set made with ``--size 448`` for that, so the images are ROIs of the real size.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -72,6 +78,40 @@ def evaluate(data_dir: Path, onnx_files: list[Path], repeat: int = 200, limit: i
     return report
 
 
+def evaluate_ptzloc(data_dir: Path, onnx_files: list[Path], ptzloc: Path, limit: int | None = None) -> dict:
+    """Runs ``ptzloc detect --detector cnn --json`` (refined and --no-refine) and scores it."""
+    rows = [json.loads(line) for line in (data_dir / "labels.jsonl").read_text().splitlines() if line.strip()]
+    rows = rows[:limit] if limit else rows
+    files = [str(data_dir / r["file"]) for r in rows]
+    from PIL import Image
+    with Image.open(files[0]) as im:
+        side = float(im.width)
+    target = torch.tensor([[1.0, r["u"] / side, r["v"] / side, r["a"] / side, r["b"] / side,
+                            r["phi"] / (np.pi / 2) if (r["a"] - r["b"]) / max(r["a"], 1e-9) >= 0.05 else 0.0]
+                           if r["present"] else [0.0] * 6 for r in rows])
+    report = {}
+    for path in onnx_files:
+        for refine in (True, False):
+            cmd = [str(ptzloc), "detect", "--detector", "cnn", "--model", str(path), "--json"]
+            cmd += [] if refine else ["--no-refine"]
+            out = []
+            key = f"{path.name} ({'refined' if refine else 'cnn only'})"
+            try:
+                for k in range(0, len(files), 200):  # keep the command line short
+                    res = subprocess.run(cmd + files[k:k + 200], capture_output=True, text=True, check=True)
+                    out += [json.loads(line) for line in res.stdout.splitlines() if line.strip()]
+            except subprocess.CalledProcessError as e:
+                report[key] = {"error": (e.stderr or "").strip().splitlines()[-1:]}
+                break
+            pred = torch.tensor([[1.0, o["u"] / side, o["v"] / side, o["a"] / side, o["b"] / side,
+                                  o["phi"] / (np.pi / 2)] if o["present"] else [-1.0] + [0.0] * 5
+                                 for o in out])
+            m = metrics(pred, target)
+            m["presence_rate"] = m.pop("true_positive_rate")
+            report[key] = m | {"images": len(out)}
+    return report
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, type=Path, help="held-out folder written by `ptzloc synth`")
@@ -79,8 +119,12 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=200, help="timed calls per model")
     p.add_argument("--limit", type=int, default=None, help="use only the first N rows")
     p.add_argument("--json", type=Path, default=None, help="also write the report here")
+    p.add_argument("--ptzloc", type=Path, default=None,
+                   help="also score the product's detector: the ptzloc binary to run")
     a = p.parse_args(argv)
     rep = evaluate(a.data, a.onnx, a.repeat, a.limit)
+    if a.ptzloc:
+        rep["ptzloc_detect"] = evaluate_ptzloc(a.data, a.onnx, a.ptzloc, a.limit)
     text = json.dumps(rep, indent=1)
     print(text)
     if a.json:

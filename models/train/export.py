@@ -62,7 +62,7 @@ class ExportError(RuntimeError):
 
 def load_checkpoint(path: Path) -> tuple[EllipseNet, dict]:
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    net = EllipseNet(ckpt["width"])
+    net = EllipseNet(ckpt["width"], head=ckpt.get("head", "gap"), input_size=int(ckpt["input"]))
     net.load_state_dict(ckpt["state_dict"])
     net.eval()
     return net, ckpt
@@ -182,7 +182,7 @@ def export(ckpt_path: Path, calib_dir: Path, out_dir: Path | None = None,
         raise ExportError(f"{fp32}: onnxruntime differs from torch by {fp32_check['max_abs']:.2e} "
                           f"({fp32_check['tolerance_ratio']:.2f}x the allowed {FP32_TOL:.0e})")
     report = {
-        "checkpoint": str(ckpt_path), "width": ckpt["width"], "input_size": size, "opset": OPSET,
+        "checkpoint": str(ckpt_path), "width": ckpt["width"], "head": ckpt.get("head", "gap"), "input_size": size, "opset": OPSET,
         "input": {"name": "input", "shape": [1, 3, size, size]} | INPUT_SPEC,
         "output": {"name": "output", "shape": [1, 6], "columns": COLUMNS,
                    "notes": "logit raw; u,v,a,b divided by the image side; phi/(pi/2) in (-1,1]"},

@@ -84,3 +84,15 @@ def test_loss_vanishes_at_the_truth_and_wraps_the_angle():
     t3[0, 5] = 0.999 - 1.0
     _, terms = ellipse_loss(perfect_raw(t3), t)
     assert abs(terms["phi"] - (math.pi / 2) / 2) < 1e-3, terms
+
+
+def test_paper_scaling_divides_by_d_and_plain_does_not():
+    # One present row, centre off by 0.1 (normalised), a = 0.2 so d = 0.4: the paper's centre
+    # term is mu2 * 0.1 / 0.4, the plain one mu2 * 0.1 (batch mean over the one row).
+    t = torch.tensor([[1.0, 0.4, 0.6, 0.2, 0.2, 0.0]])
+    off = t.clone()
+    off[0, 1] = 0.5
+    _, paper = ellipse_loss(perfect_raw(off), t, "paper")
+    _, plain = ellipse_loss(perfect_raw(off), t, "plain")
+    assert abs(paper["c"] - 10.0 * 0.1 / 0.4) < 1e-4, paper
+    assert abs(plain["c"] - 10.0 * 0.1) < 1e-4, plain

@@ -52,7 +52,7 @@ def test_overfit_one_batch_loss_falls():
     assert len(present) >= 4 and len(absent) >= 4, "the smoke set needs >= 4 images with and without a ring"
     idx = torch.cat([present[:4], absent[:4]])
     x, y = to_input(data.images[idx]), data.targets[idx]
-    net = EllipseNet(0.35, dropout=0.0)
+    net = EllipseNet(0.35, dropout=0.0, input_size=64)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     losses = []
     for _ in range(30):

@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from dataset import (  # noqa: E402
     INPUT_SPEC, TARGET_SPEC, SynthSet, augment_dihedral, load_synth, split_train_val, to_input,
 )
-from model import MU, EllipseNet, ellipse_loss  # noqa: E402
+from model import HEADS, LOSS_SCALINGS, MU, EllipseNet, ellipse_loss  # noqa: E402
 
 ROI_PX = 448.0
 
@@ -62,14 +62,14 @@ def lr_at(step: int, total: int, warmup: int, base: float) -> float:
 
 
 @torch.no_grad()
-def evaluate_set(net: EllipseNet, data: SynthSet, batch: int = 128) -> dict:
+def evaluate_set(net: EllipseNet, data: SynthSet, batch: int = 128, scaling: str = "plain") -> dict:
     """Validation loss and metrics (lengths in 448-px ROI pixels, angles in degrees)."""
     net.eval()
     outs, losses = [], []
     for i in range(0, len(data), batch):
         x = to_input(data.images[i:i + batch]).contiguous(memory_format=torch.channels_last)
         raw = net.forward_raw(x)
-        loss, _ = ellipse_loss(raw, data.targets[i:i + batch])
+        loss, _ = ellipse_loss(raw, data.targets[i:i + batch], scaling)
         losses.append(float(loss) * x.shape[0])
         outs.append(EllipseNet.activate(raw))
     net.train()
@@ -112,7 +112,7 @@ def train(args: argparse.Namespace) -> dict:
     print(f"loaded {len(data)} images ({data.source_size}px -> {args.input}px) "
           f"train {len(tr)} val {len(va)} in {time.time() - t0:.1f}s", flush=True)
 
-    net = EllipseNet(args.width).to(memory_format=torch.channels_last)
+    net = EllipseNet(args.width, head=args.head, input_size=args.input).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     gen = torch.Generator().manual_seed(args.seed)
     steps_per_epoch = max(1, len(tr) // args.batch)  # drop the ragged last batch
@@ -151,7 +151,7 @@ def train(args: argparse.Namespace) -> dict:
             x = to_input(imgs).contiguous(memory_format=torch.channels_last)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step, total, warmup, args.lr)
-            loss, terms = ellipse_loss(net.forward_raw(x), tgt)
+            loss, terms = ellipse_loss(net.forward_raw(x), tgt, args.loss)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -161,7 +161,7 @@ def train(args: argparse.Namespace) -> dict:
             for key, val in (terms | {"total": float(loss.detach())}).items():
                 sums[key] = sums.get(key, 0.0) + val
         train_terms = {k: v / max(1, n_steps) for k, v in sums.items()}
-        val = evaluate_set(net, va)
+        val = evaluate_set(net, va, scaling=args.loss)
         rec = {"epoch": epoch + 1, "steps": step, "lr": opt.param_groups[0]["lr"],
                "train": train_terms, "val": val, "epoch_s": time.time() - te,
                "elapsed_s": time.time() - t0}
@@ -176,6 +176,7 @@ def train(args: argparse.Namespace) -> dict:
             best = val["loss"]
             torch.save({
                 "state_dict": net.state_dict(), "width": args.width, "input": args.input,
+                "head": args.head, "loss": args.loss,
                 "epoch": epoch + 1, "val": val, "input_spec": INPUT_SPEC,
                 "target_spec": TARGET_SPEC, "data": str(args.data), "seed": args.seed,
             }, ckpt_path)
@@ -198,6 +199,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--name", default="ellipse_cnn", help="file stem (default ellipse_cnn)")
     p.add_argument("--width", type=float, default=0.5, help="MobileNetV2 width multiplier (default 0.5)")
     p.add_argument("--input", type=int, default=128, help="network input side in px (default 128)")
+    p.add_argument("--head", choices=HEADS, default="spatial",
+                   help="spatial (default: keeps the last feature grid) or gap (the paper's average pool)")
+    p.add_argument("--loss", choices=LOSS_SCALINGS, default="plain",
+                   help="plain (default: Eq. (1) without the 1/d, 1/d^2 scaling) or paper (as printed)")
     p.add_argument("--epochs", type=int, default=40)
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--lr", type=float, default=1e-3, help="peak Adam learning rate (default 1e-3)")
