@@ -55,7 +55,7 @@ fn tract_matches_onnxruntime_on_the_same_input() {
 
 #[test]
 fn resize_matches_the_training_resize() {
-    // PIL's BILINEAR downscale (the training contract) against image's Triangle filter.
+    // PIL's BILINEAR downscale (the training contract) against ours: same taps, same rounding.
     for c in cases() {
         let roi = image::open(fixtures().join(c["roi"].as_str().unwrap()))
             .unwrap()
@@ -63,12 +63,7 @@ fn resize_matches_the_training_resize() {
         let pil = image::open(fixtures().join(c["input"].as_str().unwrap()))
             .unwrap()
             .to_rgb8();
-        let ours = image::imageops::resize(
-            &roi,
-            pil.width(),
-            pil.height(),
-            image::imageops::FilterType::Triangle,
-        );
+        let ours = ptzloc::detect::resize::resize_bilinear_aa(&roi, pil.width(), pil.height());
         let diffs: Vec<i32> = ours
             .as_raw()
             .iter()
@@ -77,11 +72,7 @@ fn resize_matches_the_training_resize() {
             .collect();
         let mean = diffs.iter().sum::<i32>() as f64 / diffs.len() as f64;
         let max = *diffs.iter().max().unwrap();
-        assert!(
-            mean < 1.0 && max <= 4,
-            "{}: mean {mean} max {max}",
-            c["roi"]
-        );
+        assert!(max == 0, "{}: mean {mean} max {max}", c["roi"]);
     }
 }
 

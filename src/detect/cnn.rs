@@ -70,7 +70,7 @@ impl Default for CnnParams {
     fn default() -> Self {
         CnnParams {
             model: None,
-            presence_threshold: 0.5,
+            presence_threshold: 0.15,
             led_colour: LedColour::Green,
             refine: true,
             refine_params: RefineParams::default(),
@@ -188,7 +188,7 @@ impl CnnDetector {
         let small = if roi.dimensions() == (s, s) {
             roi.clone()
         } else {
-            image::imageops::resize(roi, s, s, image::imageops::FilterType::Triangle)
+            super::resize::resize_bilinear_aa(roi, s, s)
         };
         let (r, g, b) = match self.params.led_colour {
             LedColour::Green => (0, 1, 2),
@@ -207,7 +207,11 @@ impl CnnDetector {
 
     /// The network's raw output for a square ROI: `[logit, u, v, a, b, φ]` in normalised units.
     pub fn raw_output(&self, roi: &RgbImage) -> TractResult<Vec<f64>> {
-        let input = self.input_tensor(roi);
+        self.run_input(self.input_tensor(roi))
+    }
+
+    /// The network alone on a prepared input tensor (from [`CnnDetector::input_tensor`]).
+    pub fn run_input(&self, input: Tensor) -> TractResult<Vec<f64>> {
         let out = self.plan.run(tvec!(input.into()))?;
         let v = out[0].to_plain_array_view::<f32>()?;
         let v: Vec<f64> = v.iter().map(|&x| x as f64).collect();

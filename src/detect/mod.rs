@@ -3,6 +3,7 @@
 pub mod cnn;
 pub mod ellipse_fit;
 pub mod refine;
+pub mod resize;
 pub mod traditional;
 
 use crate::types::{Detection, RgbImage};

@@ -20,6 +20,10 @@ pub struct RefineParams {
     /// Half-length of each normal profile: max(this, band_fraction·a) pixels.
     pub band_px: f64,
     pub band_fraction: f64,
+    /// The first pass looks max(band_px, capture_fraction·a) either side of the CNN's ellipse
+    /// (inwards at most 0.8·b, so a flat ellipse's profiles do not reach its other side): the
+    /// CNN's ellipse is off by several pixels, the later passes by a fraction of one.
+    pub capture_fraction: f64,
     /// A profile counts when its peak stands this many levels above its own floor.
     pub min_prominence: f64,
     /// At least this fraction of the angles must give a point.
@@ -37,10 +41,11 @@ impl Default for RefineParams {
             samples: 90,
             band_px: 5.0,
             band_fraction: 0.12,
+            capture_fraction: 0.3,
             min_prominence: 30.0,
             min_support: 0.35,
             agree_px: 3.0,
-            agree_fraction: 0.08,
+            agree_fraction: 0.25,
             max_residual_px: 1.5,
         }
     }
@@ -90,11 +95,23 @@ pub fn ridge_points(
     colour: LedColour,
     p: &RefineParams,
 ) -> Vec<[f64; 2]> {
+    let half = p.band_px.max(p.band_fraction * e.a);
+    ridge_points_in(img, e, colour, p, half, half)
+}
+
+/// As [`ridge_points`], each profile running from `inner` pixels inside to `outer` outside.
+fn ridge_points_in(
+    img: &RgbImage,
+    e: &Ellipse,
+    colour: LedColour,
+    p: &RefineParams,
+    inner: f64,
+    outer: f64,
+) -> Vec<[f64; 2]> {
     let ch = channel_index(colour);
     let (sp, cp) = e.phi.sin_cos();
-    let half = p.band_px.max(p.band_fraction * e.a);
     let step = 0.5;
-    let n_steps = (2.0 * half / step).round() as usize + 1;
+    let n_steps = ((inner + outer) / step).round() as usize + 1;
     let mut points = Vec::with_capacity(p.samples);
     let mut prof = vec![0.0; n_steps];
     let b = e.b.max(0.5);
@@ -110,7 +127,7 @@ pub fn ridge_points(
         let (nx, ny) = ((cp * nlx - sp * nly) / nn, (sp * nlx + cp * nly) / nn);
         let mut ok = true;
         for (i, v) in prof.iter_mut().enumerate() {
-            let s = -half + i as f64 * step;
+            let s = -inner + i as f64 * step;
             match sample(img, ch, px + s * nx, py + s * ny) {
                 Some(x) => *v = x,
                 None => {
@@ -134,7 +151,7 @@ pub fn ridge_points(
             if v > thr {
                 let w = v - thr;
                 sw += w;
-                ss += w * (-half + i as f64 * step);
+                ss += w * (-inner + i as f64 * step);
             }
         }
         if sw > 0.0 {
@@ -143,6 +160,34 @@ pub fn ridge_points(
         }
     }
     points
+}
+
+/// A direct fit that drops points beyond max(1 px, 2.5 × the median distance) and fits again,
+/// up to three times; returns the fit and the points it kept.
+fn trimmed_fit(pts: &[[f64; 2]]) -> Option<(Ellipse, Vec<[f64; 2]>)> {
+    let mut keep = pts.to_vec();
+    let mut fit = fit_ellipse_direct(&keep)?;
+    for _ in 0..3 {
+        let d: Vec<f64> = keep
+            .iter()
+            .map(|q| residual_px(&fit, std::slice::from_ref(q)))
+            .collect();
+        let mut sorted = d.clone();
+        sorted.sort_by(f64::total_cmp);
+        let thr = (2.5 * sorted[sorted.len() / 2]).max(1.0);
+        let next: Vec<[f64; 2]> = keep
+            .iter()
+            .zip(&d)
+            .filter(|(_, &x)| x <= thr)
+            .map(|(q, _)| *q)
+            .collect();
+        if next.len() == keep.len() || next.len() < 6 {
+            break;
+        }
+        keep = next;
+        fit = fit_ellipse_direct(&keep)?;
+    }
+    Some((fit, keep))
 }
 
 /// The refined ellipse, or `None` when the LEDs do not support one that agrees with `e`.
@@ -155,15 +200,21 @@ pub fn refine_ellipse(
     if !(e.a.is_finite() && e.a > 2.0) {
         return None;
     }
-    // Two passes: the second samples around the first refinement, closer to the LEDs.
+    // A wide first pass around the CNN's ellipse, then two narrow ones around the last fit; each
+    // fit drops the points far from it (the drone's body, a leg's glint) and fits again.
     let mut cur = *e;
-    for _ in 0..2 {
-        let pts = ridge_points(img, &cur, colour, p);
-        if (pts.len() as f64) < p.min_support * p.samples as f64 {
+    for pass in 0..3 {
+        let pts = if pass == 0 {
+            let wide = p.band_px.max(p.capture_fraction * e.a);
+            ridge_points_in(img, &cur, colour, p, wide.min(0.8 * e.b).max(1.0), wide)
+        } else {
+            ridge_points(img, &cur, colour, p)
+        };
+        let (fit, kept) = trimmed_fit(&pts)?;
+        if (kept.len() as f64) < p.min_support * p.samples as f64 {
             return None;
         }
-        let fit = fit_ellipse_direct(&pts)?;
-        if residual_px(&fit, &pts) > p.max_residual_px {
+        if pass > 0 && residual_px(&fit, &kept) > p.max_residual_px {
             return None;
         }
         cur = fit;
@@ -236,7 +287,28 @@ mod tests {
     fn refinement_refuses_a_ring_far_from_the_guess() {
         let truth = Ellipse::normalised(220.0, 230.0, 95.0, 60.0, 0.0);
         let img = ring(&truth, 448);
-        let guess = Ellipse::normalised(225.0, 230.0, 80.0, 60.0, 0.0);
+        // 35 px inside the ring: beyond the first pass's reach (0.3·a = 18 px) and the gate.
+        let guess = Ellipse::normalised(220.0, 230.0, 60.0, 40.0, 0.0);
         assert!(refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default()).is_none());
+    }
+
+    /// The CNN's typical miss on a simulator ROI: centre 12 px off, a 12 % short, a flat ring.
+    /// At the ends of so flat an ellipse the beads' glow curves inwards and pulls the centre line
+    /// in slightly: a within 0.5 px (0.8 %), the rest within 0.3 px.
+    #[test]
+    fn refinement_captures_a_flat_ring_from_a_coarse_guess() {
+        let truth = Ellipse::normalised(224.4, 224.7, 64.4, 13.0, 0.02);
+        let img = ring(&truth, 448);
+        let guess = Ellipse::normalised(236.0, 227.0, 56.5, 11.5, 0.07);
+        let r = refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default())
+            .expect("refined");
+        assert!(
+            (r.u - truth.u).abs() < 0.3 && (r.v - truth.v).abs() < 0.3,
+            "{r:?}"
+        );
+        assert!(
+            (r.a - truth.a).abs() < 0.5 && (r.b - truth.b).abs() < 0.3,
+            "{r:?}"
+        );
     }
 }
