@@ -2,6 +2,7 @@
 //! ring (Oh et al., "Marker-Based Localisation System Using an Active PTZ Camera and CNN-Based
 //! Ellipse Detection"). Section and equation numbers in comments are the paper's.
 
+pub mod bench;
 pub mod clock;
 pub mod config;
 pub mod control;

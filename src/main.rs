@@ -41,6 +41,36 @@ enum Command {
     Detect(DetectArgs),
     /// Write a synthetic training set (§III-C): images/NNNNNN.png and labels.jsonl.
     Synth(SynthArgs),
+    /// Time each stage on this machine, and the CNN in tract beside onnxruntime (one thread).
+    Bench(BenchArgs),
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Model files to time (default: the shipped ellipse_cnn.onnx and, beside it,
+    /// ellipse_cnn.int8.onnx when present).
+    #[arg(long = "model", value_name = "FILE.onnx")]
+    models: Vec<PathBuf>,
+    /// Timed runs per measurement.
+    #[arg(long, default_value_t = 200)]
+    iterations: usize,
+    /// Untimed runs before each measurement.
+    #[arg(long, default_value_t = 20)]
+    warmup: usize,
+    /// Frames of the s-path simulator run that supplies real ROIs.
+    #[arg(long, default_value_t = 80)]
+    frames: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// The Python interpreter that has onnxruntime (e.g. models/train's virtual environment).
+    #[arg(long, value_name = "PYTHON", default_value = "python3")]
+    python: PathBuf,
+    /// Skip the onnxruntime comparison.
+    #[arg(long)]
+    no_onnxruntime: bool,
+    /// Print the figures as one JSON document.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -78,6 +108,16 @@ struct CnnArgs {
     /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
     #[arg(long)]
     no_refine: bool,
+    /// The LEDs' colour; red or blue is swapped into the green channel the network was trained on.
+    #[arg(long, value_enum, value_name = "COLOUR")]
+    led_colour: Option<LedColourArg>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum LedColourArg {
+    Green,
+    Red,
+    Blue,
 }
 
 impl CnnArgs {
@@ -88,6 +128,14 @@ impl CnnArgs {
         }
         if self.no_refine {
             p.refine = false;
+        }
+        if let Some(c) = self.led_colour {
+            use ptzloc::detect::cnn::LedColour;
+            p.led_colour = match c {
+                LedColourArg::Green => LedColour::Green,
+                LedColourArg::Red => LedColour::Red,
+                LedColourArg::Blue => LedColour::Blue,
+            };
         }
         p
     }
@@ -178,6 +226,7 @@ fn main() -> ExitCode {
         Command::Sim(a) => sim(a),
         Command::Detect(a) => detect(a),
         Command::Synth(a) => synth(a),
+        Command::Bench(a) => bench(a),
     }
 }
 
@@ -386,4 +435,48 @@ fn synth(a: SynthArgs) -> ExitCode {
         ) => fail(EXIT_NOINPUT, e),
         Err(e) => fail(EXIT_CANTCREAT, e),
     }
+}
+
+fn bench(a: BenchArgs) -> ExitCode {
+    use ptzloc::bench::{self, BenchError, BenchOptions};
+    let models = if a.models.is_empty() {
+        let paths = ptzloc::detect::cnn::default_model_paths();
+        let Some(fp32) = paths.into_iter().find(|p| p.is_file()) else {
+            return fail(
+                EXIT_NOINPUT,
+                "no model file found; pass --model FILE.onnx (see models/MODEL_CARD.md)",
+            );
+        };
+        let int8 = fp32.with_extension("int8.onnx");
+        let mut v = vec![fp32];
+        if int8.is_file() {
+            v.push(int8);
+        }
+        v
+    } else {
+        a.models.clone()
+    };
+    let opts = BenchOptions {
+        models,
+        iterations: a.iterations,
+        warmup: a.warmup,
+        frames: a.frames,
+        seed: a.seed,
+        python: (!a.no_onnxruntime).then(|| a.python.clone()),
+    };
+    let report = match bench::run(&opts, |line| eprintln!("bench: {line}")) {
+        Ok(r) => r,
+        Err(e @ BenchError::Option { .. }) => return fail(EXIT_USAGE, e),
+        Err(e @ BenchError::Detect(_)) => return fail(EXIT_NOINPUT, e),
+        Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    let text = if a.json {
+        serde_json::to_string_pretty(&report).unwrap_or_default() + "\n"
+    } else {
+        report.to_text()
+    };
+    if std::io::stdout().lock().write_all(text.as_bytes()).is_err() {
+        return ExitCode::from(EXIT_FAILURE);
+    }
+    ExitCode::SUCCESS
 }

@@ -3,15 +3,16 @@
 
 mod util;
 use ptzloc::sim::report::Report;
-use ptzloc::sim::runner::{self, SimOptions};
+use ptzloc::sim::runner::{self, DetectorChoice, SimOptions};
 use ptzloc::sim::scenario::Scenario;
 use util::*;
 
-fn run(name: &str, frames: u64, seed: u64) -> Report {
+fn run(name: &str, frames: u64, seed: u64, detector: DetectorChoice) -> Report {
     let s = Scenario::builtin(name, seed).unwrap();
     let o = SimOptions {
         frames: Some(frames),
         seed,
+        detector,
         ..SimOptions::default()
     };
     Report::from_run(&runner::run(&s, &o, |_, _| {}).unwrap())
@@ -30,10 +31,12 @@ fn without_timing(mut r: Report) -> Report {
 
 #[test]
 fn a_run_is_deterministic_for_its_seed() {
-    let a = without_timing(run("s-path", 40, 7));
-    let b = without_timing(run("s-path", 40, 7));
+    let a = without_timing(run("s-path", 40, 7, DetectorChoice::Cnn));
+    let b = without_timing(run("s-path", 40, 7, DetectorChoice::Cnn));
     assert_eq!(a, b);
-    assert!(a.frames_processed > 30, "{a:?}");
+    // While it searches (15 windows, 123 ms modelled per frame at 80 ms per frame) every other
+    // frame is dropped; the CNN misses the small zoom-0 ring for most of these 3.2 s.
+    assert!(a.frames_processed > 20, "{a:?}");
 }
 
 /// 200 frames (16 s) of the S path with the traditional detector. The bound: at about 10 m the
@@ -42,7 +45,7 @@ fn a_run_is_deterministic_for_its_seed() {
 /// axis or unit in the geometry gives errors of metres.
 #[test]
 fn a_short_s_path_run_localises() {
-    let r = run("s-path", 200, 1);
+    let r = run("s-path", 200, 1, DetectorChoice::Traditional);
     let row = |name: &str| r.rows.iter().find(|row| row.name == name).unwrap().clone();
     let apf = row("APF |φ|·ecc");
     assert!(apf.estimates > 100, "{r:?}");
@@ -50,6 +53,21 @@ fn a_short_s_path_run_localises() {
     assert!(med < 0.6, "3D median error {med} m");
     assert!(r.detection.rate.unwrap() > 0.6, "{:?}", r.detection);
     assert!(r.lock.time_tracking_fraction > 0.7, "{:?}", r.lock);
+}
+
+/// The same 200 frames with the shipped CNN driving and the traditional detector in shadow on
+/// the same ROIs. Measured: the CNN finds 77 % of the frames with the ring in view (the first
+/// seconds, at zoom 0, show a ring of 2a ≈ 50 px that it often misses; 95 % over the whole path),
+/// APF 3D median 0.34 m. Bounds: at least 70 % found, and the APF's 3D median under the same
+/// 0.6 m as the baseline's.
+#[test]
+fn a_short_s_path_run_with_the_cnn_localises() {
+    let r = run("s-path", 200, 1, DetectorChoice::Cnn);
+    let row = |name: &str| r.rows.iter().find(|row| row.name == name).unwrap().clone();
+    let apf = row("APF |φ|·ecc");
+    let med = apf.err3d_median_m.unwrap();
+    assert!(med < 0.6, "3D median error {med} m");
+    assert!(r.detection.rate.unwrap() >= 0.7, "{:?}", r.detection);
 }
 
 #[test]
