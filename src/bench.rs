@@ -104,6 +104,12 @@ pub struct StageBench {
     /// The CNN over the sliding windows of one full frame (the search when the marker is lost).
     pub search_full_frame: Timing,
     pub search_windows: usize,
+    /// The network alone on the search's windows: one run per window, summed.
+    pub search_network_sequential: Timing,
+    /// The same windows as one batch [N, 3, S, S] through a plan made for that batch size;
+    /// `None` (with the reason) when the graph cannot be re-planned with a batch dimension.
+    pub search_network_batched: Option<Timing>,
+    pub search_batched_note: Option<String>,
     /// One localiser update (angles, range, adaptive particle filter with N = 2000).
     pub localiser_update: Timing,
     /// Wall time of the whole pipeline per processed frame in the simulator run (render excluded).
@@ -301,6 +307,37 @@ fn bench_model(
     Ok((mb, det))
 }
 
+/// Times one run of `inputs` stacked into a batch, through a plan optimised for that batch size.
+fn batched_time(
+    path: &Path,
+    side: usize,
+    inputs: &[tract_onnx::prelude::Tensor],
+    reps: usize,
+) -> Result<Timing, String> {
+    use tract_onnx::prelude::*;
+    let n = inputs.len();
+    let plan = tract_onnx::onnx()
+        .model_for_path(path)
+        .and_then(|m| m.with_input_fact(0, f32::fact([n, 3, side, side]).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .map_err(|e| format!("cannot plan a batch of {n}: {e}"))?;
+    let mut data: Vec<f32> = Vec::with_capacity(n * 3 * side * side);
+    for t in inputs {
+        data.extend(
+            t.to_plain_array_view::<f32>()
+                .map_err(|e| e.to_string())?
+                .iter(),
+        );
+    }
+    let batch = Tensor::from_shape(&[n, 3, side, side], &data).map_err(|e| e.to_string())?;
+    plan.run(tvec!(batch.clone().into()))
+        .map_err(|e| format!("batched run failed: {e}"))?;
+    Ok(time_it(reps, 1, || {
+        let _ = plan.run(tvec!(batch.clone().into()));
+    }))
+}
+
 /// Runs the benchmark (minutes at most with the defaults); `progress` gets one line per step.
 pub fn run(o: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<BenchReport, BenchError> {
     if o.models.is_empty() {
@@ -389,6 +426,21 @@ pub fn run(o: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<BenchRepo
         k += 1;
         let _ = runner::detect_in_rois(&mut det, f, &windows);
     });
+    // Is one batched run of the windows faster than one run per window?
+    let crops: Vec<_> = windows
+        .iter()
+        .map(|r| det.input_tensor(&r.crop(&frames[0])))
+        .collect();
+    let search_network_sequential = time_it(reps, 1, || {
+        for t in &crops {
+            let _ = det.run_input(t.clone());
+        }
+    });
+    let (search_network_batched, search_batched_note) =
+        match batched_time(&o.models[0], det.input_side(), &crops, reps) {
+            Ok(t) => (Some(t), None),
+            Err(e) => (None, Some(e)),
+        };
     let lp = LocaliserParams::paper(w as f64, h as f64, 12.5);
     let mut loc =
         Localiser::new(lp, RangeFilter::ApfEccentric, o.seed).map_err(SimError::Estimate)?;
@@ -418,6 +470,9 @@ pub fn run(o: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<BenchRepo
             traditional_detect,
             search_full_frame,
             search_windows: windows.len(),
+            search_network_sequential,
+            search_network_batched,
+            search_batched_note,
             localiser_update,
             pipeline_per_frame,
         },
@@ -487,6 +542,35 @@ impl BenchReport {
             format!("search of a full frame ({} windows)", st.search_windows),
             st.search_full_frame.median_ms,
             st.search_full_frame.p90_ms
+        );
+        let _ = writeln!(
+            s,
+            "{:<40} {:>8.2} / {:.2}",
+            format!("  network, {} windows one by one", st.search_windows),
+            st.search_network_sequential.median_ms,
+            st.search_network_sequential.p90_ms
+        );
+        match (&st.search_network_batched, &st.search_batched_note) {
+            (Some(t), _) => {
+                let _ = writeln!(
+                    s,
+                    "{:<40} {:>8.2} / {:.2}",
+                    format!("  network, {} windows as one batch", st.search_windows),
+                    t.median_ms,
+                    t.p90_ms
+                );
+            }
+            (None, Some(n)) => {
+                let _ = writeln!(s, "  network, batched: {n}");
+            }
+            _ => {}
+        }
+        let _ = writeln!(
+            s,
+            "\nThroughput of the pipeline alone (render excluded): {:.0} frames/s tracking (median \
+             frame), {:.1} frames/s while searching a whole frame with the CNN",
+            1e3 / st.pipeline_per_frame.median_ms.max(1e-6),
+            1e3 / st.search_full_frame.median_ms.max(1e-6)
         );
         s
     }
