@@ -33,7 +33,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from dataset import load_synth, to_input  # noqa: E402
+from dataset import load_synth, parse_label, to_input  # noqa: E402
 from train import metrics  # noqa: E402
 
 
@@ -86,9 +86,8 @@ def evaluate_ptzloc(data_dir: Path, onnx_files: list[Path], ptzloc: Path, limit:
     from PIL import Image
     with Image.open(files[0]) as im:
         side = float(im.width)
-    target = torch.tensor([[1.0, r["u"] / side, r["v"] / side, r["a"] / side, r["b"] / side,
-                            r["phi"] / (np.pi / 2) if (r["a"] - r["b"]) / max(r["a"], 1e-9) >= 0.05 else 0.0]
-                           if r["present"] else [0.0] * 6 for r in rows])
+    target = torch.tensor([parse_label(r, f"{data_dir / 'labels.jsonl'}:{n}", side)
+                           for n, r in enumerate(rows, 1)])
     report = {}
     for path in onnx_files:
         for refine in (True, False):

@@ -259,11 +259,9 @@ mod tests {
         img
     }
 
-    #[test]
-    fn refinement_recovers_the_ring_from_a_rough_guess() {
-        let truth = Ellipse::normalised(220.3, 231.7, 95.4, 61.2, 0.3);
+    /// Refines `guess` on a drawn `truth`: centre and b within 0.3 px, a within `a_tol` px.
+    fn assert_refines_to(truth: Ellipse, guess: Ellipse, a_tol: f64) {
         let img = ring(&truth, 448);
-        let guess = Ellipse::normalised(221.8, 230.4, 97.0, 60.0, 0.25);
         let r = refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default())
             .expect("refined");
         assert!(
@@ -271,8 +269,17 @@ mod tests {
             "{r:?}"
         );
         assert!(
-            (r.a - truth.a).abs() < 0.3 && (r.b - truth.b).abs() < 0.3,
+            (r.a - truth.a).abs() < a_tol && (r.b - truth.b).abs() < 0.3,
             "{r:?}"
+        );
+    }
+
+    #[test]
+    fn refinement_recovers_the_ring_from_a_rough_guess() {
+        assert_refines_to(
+            Ellipse::normalised(220.3, 231.7, 95.4, 61.2, 0.3),
+            Ellipse::normalised(221.8, 230.4, 97.0, 60.0, 0.25),
+            0.3,
         );
     }
 
@@ -297,18 +304,10 @@ mod tests {
     /// in slightly: a within 0.5 px (0.8 %), the rest within 0.3 px.
     #[test]
     fn refinement_captures_a_flat_ring_from_a_coarse_guess() {
-        let truth = Ellipse::normalised(224.4, 224.7, 64.4, 13.0, 0.02);
-        let img = ring(&truth, 448);
-        let guess = Ellipse::normalised(236.0, 227.0, 56.5, 11.5, 0.07);
-        let r = refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default())
-            .expect("refined");
-        assert!(
-            (r.u - truth.u).abs() < 0.3 && (r.v - truth.v).abs() < 0.3,
-            "{r:?}"
-        );
-        assert!(
-            (r.a - truth.a).abs() < 0.5 && (r.b - truth.b).abs() < 0.3,
-            "{r:?}"
+        assert_refines_to(
+            Ellipse::normalised(224.4, 224.7, 64.4, 13.0, 0.02),
+            Ellipse::normalised(236.0, 227.0, 56.5, 11.5, 0.07),
+            0.5,
         );
     }
 }
