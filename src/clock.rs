@@ -8,6 +8,10 @@ use std::time::Instant;
 /// Seconds on a monotonic time line shared by frames, PTZ replies and estimates.
 pub trait Clock: Send + Sync {
     fn now(&self) -> f64;
+    /// Waits until `now() >= t`. Virtual clocks return at once: their owner moves time.
+    fn sleep_until(&self, t: f64) {
+        let _ = t;
+    }
 }
 
 /// The process's monotonic clock, counted from its creation.
@@ -33,6 +37,12 @@ impl Default for MonotonicClock {
 impl Clock for MonotonicClock {
     fn now(&self) -> f64 {
         self.origin.elapsed().as_secs_f64()
+    }
+    fn sleep_until(&self, t: f64) {
+        let dt = t - self.now();
+        if dt > 0.0 {
+            std::thread::sleep(std::time::Duration::from_secs_f64(dt));
+        }
     }
 }
 

@@ -43,6 +43,90 @@ enum Command {
     Synth(SynthArgs),
     /// Time each stage on this machine, and the CNN in tract beside onnxruntime (one thread).
     Bench(BenchArgs),
+    /// A camera on loopback that speaks Panasonic AW (HTTP) or VISCA (UDP, TCP) byte for byte,
+    /// backed by the simulator's virtual PTZ head; runs until interrupted.
+    EmulateCamera(EmulateArgs),
+    /// The installer's tool for a real camera: query its position, move it, zoom, stop.
+    Ptz(PtzArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ProtocolArg {
+    /// Panasonic AW over HTTP (/cgi-bin/aw_ptz), the paper's AW-HE40.
+    Panasonic,
+    /// Sony VISCA over IP (UDP, 8-byte header with sequence numbers).
+    ViscaUdp,
+    /// Raw VISCA over TCP.
+    ViscaTcp,
+}
+
+impl ProtocolArg {
+    fn protocol(self) -> ptzloc::ptz::emulator::EmulatedProtocol {
+        use ptzloc::ptz::emulator::EmulatedProtocol as P;
+        match self {
+            ProtocolArg::Panasonic => P::Panasonic,
+            ProtocolArg::ViscaUdp => P::ViscaUdp,
+            ProtocolArg::ViscaTcp => P::ViscaTcp,
+        }
+    }
+}
+
+#[derive(clap::Args)]
+struct EmulateArgs {
+    #[arg(long, value_enum)]
+    protocol: ProtocolArg,
+    /// Address to listen on (port 0 picks a free one; the chosen URL is printed on stdout).
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1:0")]
+    listen: std::net::SocketAddr,
+    /// Panasonic only: require HTTP basic auth with these credentials.
+    #[arg(long, value_name = "USER:PASSWORD")]
+    auth: Option<String>,
+    /// Fault injection: every N-th reply says busy (0 = never).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    busy_every: u32,
+    /// Fault injection: every N-th reply is garbage.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    garble_every: u32,
+    /// Fault injection: every N-th reply is cut short.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    truncate_every: u32,
+}
+
+#[derive(clap::Args)]
+struct PtzArgs {
+    /// panasonic://[user:password@]host[:port], visca-udp://host[:port], visca-tcp://host:port,
+    /// visca-serial:///dev/ttyUSB0?baud=9600 (VISCA URLs take addr=1..7).
+    #[arg(long, value_name = "URL")]
+    camera: String,
+    /// Number of zoom states in the zoom table (the paper's HE40 calibration has 8).
+    #[arg(long, default_value_t = 8)]
+    zoom_states: usize,
+    /// Reply timeout in seconds.
+    #[arg(long, default_value_t = 1.0)]
+    timeout: f64,
+    #[command(subcommand)]
+    action: PtzAction,
+}
+
+#[derive(Subcommand)]
+enum PtzAction {
+    /// Print pan and tilt (degrees, our frame: pan positive left, tilt positive up) and zoom.
+    Query {
+        /// One JSON object: {"pan_deg","tilt_deg","zoom_pos","zoom_state","protocol"}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Go to an absolute pan and tilt, in degrees (pan positive left, tilt positive up).
+    Move {
+        #[arg(allow_negative_numbers = true)]
+        pan_deg: f64,
+        #[arg(allow_negative_numbers = true)]
+        tilt_deg: f64,
+    },
+    /// Go to a zoom state of the zoom table (0 = widest).
+    Zoom { state: u8 },
+    /// Stop pan/tilt motion.
+    Stop,
 }
 
 #[derive(clap::Args)]
@@ -215,9 +299,37 @@ struct SimArgs {
     /// Also write every processed frame as JPEG under DIR/frames (needs --out).
     #[arg(long, requires = "out")]
     save_frames: bool,
+    /// Drive the virtual head over a real protocol: the emulator runs on loopback inside the run.
+    #[arg(long, value_enum, value_name = "PROTOCOL")]
+    ptz: Option<ProtocolArg>,
+    /// In-process only: pace the virtual head's transactions this far apart (seconds), e.g. 0.13 to
+    /// compare with `--ptz panasonic` at the same timing.
+    #[arg(long, value_name = "S", conflicts_with = "ptz")]
+    ptz_min_interval: Option<f64>,
+    /// Make the camera answer nothing from START to END seconds of simulated time (fault run).
+    #[arg(long, value_name = "START,END", value_parser = parse_outage)]
+    ptz_outage: Option<(f64, f64)>,
     /// No progress on stderr.
     #[arg(long, short)]
     quiet: bool,
+}
+
+fn parse_outage(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected START,END in seconds, e.g. 10,13"))?;
+    let a: f64 = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("{a:?} is not a number"))?;
+    let b: f64 = b
+        .trim()
+        .parse()
+        .map_err(|_| format!("{b:?} is not a number"))?;
+    if !(a.is_finite() && b.is_finite() && 0.0 <= a && a < b) {
+        return Err(format!("{s:?}: need 0 <= START < END"));
+    }
+    Ok((a, b))
 }
 
 fn main() -> ExitCode {
@@ -227,6 +339,145 @@ fn main() -> ExitCode {
         Command::Detect(a) => detect(a),
         Command::Synth(a) => synth(a),
         Command::Bench(a) => bench(a),
+        Command::EmulateCamera(a) => emulate_camera(a),
+        Command::Ptz(a) => ptz_tool(a),
+    }
+}
+
+fn emulate_camera(a: EmulateArgs) -> ExitCode {
+    use ptzloc::clock::MonotonicClock;
+    use ptzloc::ptz::emulator::{Emulator, EmulatorConfig, EmulatorFaults};
+    use ptzloc::ptz::virtual_ptz::{VirtualPtz, VirtualPtzParams};
+    let params = VirtualPtzParams::default();
+    let states = params.zoom_table.hfov_rad.len();
+    let head = VirtualPtz::new(params, std::sync::Arc::new(MonotonicClock::new()));
+    let mut cfg = EmulatorConfig::new(a.protocol.protocol(), a.listen, states);
+    if let Some(auth) = &a.auth {
+        match auth.split_once(':') {
+            Some((u, p)) => cfg.auth = Some((u.to_string(), p.to_string())),
+            None => {
+                return fail(
+                    EXIT_USAGE,
+                    format!("--auth {auth:?}: expected USER:PASSWORD"),
+                )
+            }
+        }
+    }
+    let emu = match Emulator::start(cfg, head) {
+        Ok(e) => e,
+        Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    emu.set_faults(EmulatorFaults {
+        silent: false,
+        busy_every: a.busy_every,
+        garble_every: a.garble_every,
+        truncate_every: a.truncate_every,
+    });
+    println!("{}", emu.url());
+    let _ = std::io::stdout().flush();
+    eprintln!(
+        "ptzloc: emulating a {} camera on {} (Ctrl-C stops)",
+        a.protocol.protocol().name(),
+        emu.local_addr()
+    );
+    emu.serve_forever();
+    ExitCode::SUCCESS
+}
+
+fn ptz_tool(a: PtzArgs) -> ExitCode {
+    use ptzloc::ptz::url::{open, CameraUrl, OpenOptions};
+    use ptzloc::ptz::PtzCommand;
+    let url = match CameraUrl::parse(&a.camera) {
+        Ok(u) => u,
+        Err(e) => return fail(EXIT_USAGE, e),
+    };
+    if a.zoom_states < 2 {
+        return fail(EXIT_USAGE, "--zoom-states: at least 2");
+    }
+    if !(a.timeout > 0.0 && a.timeout.is_finite()) {
+        return fail(EXIT_USAGE, "--timeout: a positive number of seconds");
+    }
+    let mut oo = OpenOptions::new(a.zoom_states);
+    oo.timeout_s = Some(a.timeout);
+    let clock = std::sync::Arc::new(ptzloc::clock::MonotonicClock::new());
+    let mut cam = match open(&url, &oo, clock) {
+        Ok(c) => c,
+        Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    let result = match a.action {
+        PtzAction::Query { json } => {
+            // Panasonic reads pan/tilt and zoom in separate transactions: ask until both came.
+            let mut pan_tilt = None;
+            let mut zoom = None;
+            let mut err = None;
+            for _ in 0..4 {
+                match cam.query() {
+                    Ok(r) => {
+                        if r.has_pan_tilt {
+                            pan_tilt = Some((r.pan_rad, r.tilt_rad));
+                        }
+                        if r.has_zoom {
+                            zoom = Some(r.zoom_pos);
+                        }
+                    }
+                    Err(e) => err = Some(e),
+                }
+                if pan_tilt.is_some() && zoom.is_some() {
+                    break;
+                }
+            }
+            match (pan_tilt, zoom) {
+                (Some((p, t)), Some(z)) => {
+                    if json {
+                        println!(
+                            "{}",
+                            serde_json::json!({
+                                "pan_deg": p.to_degrees(),
+                                "tilt_deg": t.to_degrees(),
+                                "zoom_pos": z,
+                                "zoom_state": z.round() as i64,
+                                "protocol": cam.protocol(),
+                            })
+                        );
+                    } else {
+                        println!(
+                            "pan {:.2}° tilt {:.2}° zoom {:.2} (state {})",
+                            p.to_degrees(),
+                            t.to_degrees(),
+                            z,
+                            z.round()
+                        );
+                    }
+                    Ok(())
+                }
+                _ => Err(err.unwrap_or(ptzloc::ptz::PtzError::Garbled(
+                    "no complete position reply".into(),
+                ))),
+            }
+        }
+        PtzAction::Move { pan_deg, tilt_deg } => {
+            if !(pan_deg.is_finite() && tilt_deg.is_finite()) {
+                return fail(EXIT_USAGE, "pan and tilt must be numbers of degrees");
+            }
+            cam.command(PtzCommand::PanTiltAbsolute {
+                pan_rad: pan_deg.to_radians(),
+                tilt_rad: tilt_deg.to_radians(),
+            })
+        }
+        PtzAction::Zoom { state } => {
+            if state as usize >= a.zoom_states {
+                return fail(
+                    EXIT_USAGE,
+                    format!("zoom state {state}: allowed 0..={}", a.zoom_states - 1),
+                );
+            }
+            cam.command(PtzCommand::Zoom { state })
+        }
+        PtzAction::Stop => cam.command(PtzCommand::Stop),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => fail(EXIT_FAILURE, format!("{}: {e}", a.camera)),
     }
 }
 
@@ -254,6 +505,14 @@ fn sim(a: SimArgs) -> ExitCode {
         None => ptzloc::config::PipelineConfig::default(),
     };
     let cnn = a.cnn.over(cfg.detect.cnn.clone());
+    if let Some(mi) = a.ptz_min_interval {
+        if !(mi.is_finite() && (0.0..=2.0).contains(&mi)) {
+            return fail(
+                EXIT_USAGE,
+                format!("--ptz-min-interval {mi}: allowed 0 to 2 seconds"),
+            );
+        }
+    }
     let opts = SimOptions {
         fps: a.fps,
         seed: a.seed,
@@ -273,6 +532,12 @@ fn sim(a: SimArgs) -> ExitCode {
             FilterArg::None => RangeFilter::None,
         },
         keep_frames: a.save_frames,
+        ptz_protocol: a.ptz.map(ProtocolArg::protocol),
+        ptz: ptzloc::ptz::virtual_ptz::VirtualPtzParams {
+            min_interval_s: a.ptz_min_interval.unwrap_or(0.0),
+            ..Default::default()
+        },
+        ptz_outage_s: a.ptz_outage,
         ..SimOptions::default()
     };
     let quiet = a.quiet;

@@ -1,7 +1,15 @@
-//! PTZ cameras (§III-E): the trait every camera implements, the zoom table, and the simulated
-//! camera.
+//! PTZ cameras (§III-E): the trait every camera implements, the zoom table, the simulated camera,
+//! the real protocols (Panasonic AW over HTTP, VISCA over serial, UDP and TCP), a protocol-faithful
+//! emulator of each, the worker that keeps the frame loop off the wire, and a limiter.
 
+pub mod emulator;
+pub mod limiter;
+pub mod panasonic;
+pub mod scale;
+pub mod url;
 pub mod virtual_ptz;
+pub mod visca;
+pub mod worker;
 
 use serde::{Deserialize, Serialize};
 
@@ -18,6 +26,24 @@ pub enum PtzError {
     ZoomOutOfRange { state: u8, max: u8 },
     #[error("camera reply could not be parsed: {0}")]
     Garbled(String),
+    #[error("camera connection failed: {0}")]
+    Io(String),
+    #[error("invalid camera setting {name} = {value}: {allowed}")]
+    Config {
+        name: &'static str,
+        value: String,
+        allowed: &'static str,
+    },
+}
+
+impl PtzError {
+    /// Errors worth retrying later (the camera may answer next time).
+    pub fn is_transient(&self) -> bool {
+        matches!(
+            self,
+            PtzError::Timeout { .. } | PtzError::Busy | PtzError::Garbled(_) | PtzError::Io(_)
+        )
+    }
 }
 
 /// What the controller asks a camera to do. Angles are ours: pan positive left, tilt positive up.
@@ -29,11 +55,17 @@ pub enum PtzCommand {
     PanTiltAbsolute { pan_rad: f64, tilt_rad: f64 },
     /// Go to a zoom state of the zoom table.
     Zoom { state: u8 },
+    /// Go to a zoom position between states (units of zoom states; the emulator's absolute zoom).
+    ZoomTo { zoom_pos: f64 },
+    /// Zoom continuously: −1 towards wide, +1 towards tele, 0 stops the zoom.
+    ZoomDrive { direction: i8 },
     /// Stop pan/tilt motion.
     Stop,
 }
 
 /// A timestamped position reply: where the head was at `t_s` (monotonic clock of the frames).
+/// Protocols that read pan/tilt and zoom in separate transactions (Panasonic AW) say which part
+/// this reply measured; the other part repeats the last value and is not used for interpolation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PtzReport {
     pub t_s: f64,
@@ -42,6 +74,25 @@ pub struct PtzReport {
     pub zoom_state: u8,
     /// The zoom position the camera reports, in units of zoom states (fractional while zooming).
     pub zoom_pos: f64,
+    /// This reply measured pan/tilt.
+    pub has_pan_tilt: bool,
+    /// This reply measured the zoom.
+    pub has_zoom: bool,
+}
+
+impl PtzReport {
+    /// A reply that measured everything.
+    pub fn full(t_s: f64, pan_rad: f64, tilt_rad: f64, zoom_pos: f64) -> Self {
+        PtzReport {
+            t_s,
+            pan_rad,
+            tilt_rad,
+            zoom_state: zoom_pos.round().clamp(0.0, 255.0) as u8,
+            zoom_pos,
+            has_pan_tilt: true,
+            has_zoom: true,
+        }
+    }
 }
 
 /// A pan/tilt/zoom camera. Real ones speak a protocol; the simulated one models latency and limits.
@@ -50,6 +101,37 @@ pub trait PtzCamera: Send {
     fn command(&mut self, cmd: PtzCommand) -> Result<(), PtzError>;
     /// Asks for the head's position. The reply says for which time it holds.
     fn query(&mut self) -> Result<PtzReport, PtzError>;
+    /// Shortest time between two transactions the camera accepts (Panasonic AW: 130 ms).
+    fn min_interval_s(&self) -> f64 {
+        0.0
+    }
+    /// False when sending `cmd` would put the same bytes on the wire as the last command did, so
+    /// the worker can drop it without spending a transaction.
+    fn would_send(&self, _cmd: &PtzCommand) -> bool {
+        true
+    }
+    /// The protocol's name for logs and reports.
+    fn protocol(&self) -> &'static str {
+        "virtual"
+    }
+}
+
+impl PtzCamera for Box<dyn PtzCamera> {
+    fn command(&mut self, cmd: PtzCommand) -> Result<(), PtzError> {
+        (**self).command(cmd)
+    }
+    fn query(&mut self) -> Result<PtzReport, PtzError> {
+        (**self).query()
+    }
+    fn min_interval_s(&self) -> f64 {
+        (**self).min_interval_s()
+    }
+    fn would_send(&self, cmd: &PtzCommand) -> bool {
+        (**self).would_send(cmd)
+    }
+    fn protocol(&self) -> &'static str {
+        (**self).protocol()
+    }
 }
 
 /// The predefined zoom states and their calibrated horizontal field of view (§III-E).
@@ -132,49 +214,87 @@ pub fn interpolate_pose(reports: &[PtzReport], t: f64) -> Option<crate::types::P
 }
 
 /// Recent position replies, for the pose at a frame's exposure time (DESIGN: never the pose read
-/// later). Keeps a few seconds; extrapolates from the last two replies for at most
-/// `max_extrapolation_s` past the newest one.
+/// later). Keeps a few seconds; pan/tilt and zoom are interpolated from the replies that measured
+/// them; pan/tilt is extrapolated from the last two replies for at most `max_extrapolation_s`.
 #[derive(Debug, Clone)]
 pub struct PoseHistory {
-    reports: std::collections::VecDeque<PtzReport>,
+    pan_tilt: std::collections::VecDeque<PtzReport>,
+    zoom: std::collections::VecDeque<PtzReport>,
     keep_s: f64,
     max_extrapolation_s: f64,
+}
+
+fn push_bounded(q: &mut std::collections::VecDeque<PtzReport>, r: PtzReport, keep_s: f64) {
+    if q.back().is_some_and(|last| r.t_s <= last.t_s) {
+        return;
+    }
+    q.push_back(r);
+    while q.len() > 2 && q.front().is_some_and(|f| f.t_s < r.t_s - keep_s) {
+        q.pop_front();
+    }
 }
 
 impl PoseHistory {
     pub fn new(keep_s: f64, max_extrapolation_s: f64) -> Self {
         PoseHistory {
-            reports: std::collections::VecDeque::new(),
+            pan_tilt: std::collections::VecDeque::new(),
+            zoom: std::collections::VecDeque::new(),
             keep_s,
             max_extrapolation_s,
         }
     }
 
-    /// Adds a reply; replies older than the newest one are ignored.
+    /// Adds a reply; replies older than the newest one of their kind are ignored.
     pub fn push(&mut self, r: PtzReport) {
-        if self.reports.back().is_some_and(|last| r.t_s <= last.t_s) {
-            return;
+        if r.has_pan_tilt {
+            push_bounded(&mut self.pan_tilt, r, self.keep_s);
         }
-        self.reports.push_back(r);
-        while self
-            .reports
-            .front()
-            .is_some_and(|f| f.t_s < r.t_s - self.keep_s)
-        {
-            self.reports.pop_front();
+        if r.has_zoom {
+            push_bounded(&mut self.zoom, r, self.keep_s);
         }
     }
 
+    /// The newest pan/tilt reply.
     pub fn latest(&self) -> Option<&PtzReport> {
-        self.reports.back()
+        self.pan_tilt.back()
+    }
+
+    /// Time of the newest reply of either kind.
+    pub fn latest_t(&self) -> Option<f64> {
+        let a = self.pan_tilt.back().map(|r| r.t_s);
+        let b = self.zoom.back().map(|r| r.t_s);
+        match (a, b) {
+            (Some(a), Some(b)) => Some(a.max(b)),
+            (a, b) => a.or(b),
+        }
     }
 
     /// The pose at time `t`.
     pub fn at(&self, t: f64) -> Option<crate::types::PtzPose> {
-        let n = self.reports.len();
-        let last = self.reports.back()?;
+        let mut pose = self.pan_tilt_at(t)?;
+        if let Some(z) = self.zoom_at(t) {
+            pose.zoom_pos = z.zoom_pos;
+            pose.zoom_state = z.zoom_state;
+        }
+        Some(pose)
+    }
+
+    fn zoom_at(&self, t: f64) -> Option<crate::types::PtzPose> {
+        let (a, b) = self.zoom.as_slices();
+        if b.is_empty() {
+            interpolate_pose(a, t)
+        } else {
+            let v: Vec<PtzReport> = self.zoom.iter().copied().collect();
+            interpolate_pose(&v, t)
+        }
+    }
+
+    fn pan_tilt_at(&self, t: f64) -> Option<crate::types::PtzPose> {
+        let q = &self.pan_tilt;
+        let n = q.len();
+        let last = q.back()?;
         if t > last.t_s && n >= 2 {
-            let prev = &self.reports[n - 2];
+            let prev = &q[n - 2];
             let span = last.t_s - prev.t_s;
             if span > 0.0 {
                 let dt = (t - last.t_s).min(self.max_extrapolation_s);
@@ -188,11 +308,11 @@ impl PoseHistory {
                 });
             }
         }
-        let (a, b) = self.reports.as_slices();
+        let (a, b) = q.as_slices();
         if b.is_empty() {
             interpolate_pose(a, t)
         } else {
-            let v: Vec<PtzReport> = self.reports.iter().copied().collect();
+            let v: Vec<PtzReport> = q.iter().copied().collect();
             interpolate_pose(&v, t)
         }
     }
@@ -203,13 +323,7 @@ mod tests {
     use super::*;
 
     fn rep(t: f64, pan: f64) -> PtzReport {
-        PtzReport {
-            t_s: t,
-            pan_rad: pan,
-            tilt_rad: 0.5 * pan,
-            zoom_state: 1,
-            zoom_pos: 1.0,
-        }
+        PtzReport::full(t, pan, 0.5 * pan, 1.0)
     }
 
     #[test]
@@ -227,6 +341,31 @@ mod tests {
         assert!((p.pan_rad - 0.5).abs() < 1e-12);
         h.push(rep(0.1, 9.0));
         assert_eq!(h.latest().unwrap().t_s, 0.2);
+    }
+
+    #[test]
+    fn pan_tilt_and_zoom_interpolate_from_their_own_replies() {
+        let mut h = PoseHistory::new(2.0, 0.1);
+        let mut pt = |t: f64, pan: f64| {
+            let mut r = PtzReport::full(t, pan, 0.0, 0.0);
+            r.has_zoom = false;
+            r
+        };
+        let z = |t: f64, zoom: f64| {
+            let mut r = PtzReport::full(t, 0.0, 0.0, zoom);
+            r.has_pan_tilt = false;
+            r
+        };
+        h.push(pt(0.0, 0.0));
+        h.push(z(0.05, 1.0));
+        h.push(pt(0.2, 0.2));
+        h.push(z(0.25, 2.0));
+        // The zoom reply's stale pan (0) must not pull the pan interpolation.
+        let p = h.at(0.1).unwrap();
+        assert!((p.pan_rad - 0.1).abs() < 1e-12, "pan {}", p.pan_rad);
+        assert!((p.zoom_pos - 1.25).abs() < 1e-12, "zoom {}", p.zoom_pos);
+        assert_eq!(h.latest_t(), Some(0.25));
+        let _ = &mut pt;
     }
 
     #[test]

@@ -26,6 +26,9 @@ pub struct VirtualPtzParams {
     pub zoom_table: ZoomTable,
     pub initial_pan_rad: f64,
     pub initial_tilt_rad: f64,
+    /// Shortest gap between transactions the head accepts in-process (0: any rate). Set it to
+    /// a protocol's pacing (Panasonic AW: 0.13 s) to compare that protocol with the same timing.
+    pub min_interval_s: f64,
 }
 
 impl Default for VirtualPtzParams {
@@ -42,6 +45,7 @@ impl Default for VirtualPtzParams {
             zoom_table: ZoomTable::paper(),
             initial_pan_rad: 0.0,
             initial_tilt_rad: 0.0,
+            min_interval_s: 0.0,
         }
     }
 }
@@ -123,6 +127,19 @@ impl Inner {
             PtzCommand::Zoom { state } => {
                 self.zoom_target = state.min(self.p.zoom_table.max_state()) as f64;
             }
+            PtzCommand::ZoomTo { zoom_pos } => {
+                let max = self.p.zoom_table.max_state() as f64;
+                if zoom_pos.is_finite() {
+                    self.zoom_target = zoom_pos.clamp(0.0, max);
+                }
+            }
+            PtzCommand::ZoomDrive { direction } => {
+                self.zoom_target = match direction.signum() {
+                    1 => self.p.zoom_table.max_state() as f64,
+                    -1 => 0.0,
+                    _ => self.zoom_pos,
+                };
+            }
             PtzCommand::Stop => {
                 self.target_rate = (0.0, 0.0);
                 self.target_abs = None;
@@ -141,6 +158,20 @@ impl Inner {
             want_tilt = toward(tt - self.tilt).clamp(-self.p.max_rate_rad_s, self.p.max_rate_rad_s);
         }
         let dv = self.p.accel_rad_s2 * dt;
+        if let Some((tp, tt)) = self.target_abs {
+            // Arrived: within half a step and slow enough to stop in one integration step.
+            let arrived = |pos: f64, rate: f64, target: f64| {
+                (pos - target).abs() <= self.p.step_rad / 2.0 && rate.abs() <= dv
+            };
+            if arrived(self.pan, self.pan_rate, tp) && arrived(self.tilt, self.tilt_rate, tt) {
+                self.pan = tp;
+                self.tilt = tt;
+                self.pan_rate = 0.0;
+                self.tilt_rate = 0.0;
+                want_pan = 0.0;
+                want_tilt = 0.0;
+            }
+        }
         self.pan_rate += (want_pan - self.pan_rate).clamp(-dv, dv);
         self.tilt_rate += (want_tilt - self.tilt_rate).clamp(-dv, dv);
         self.pan += self.pan_rate * dt;
@@ -268,6 +299,55 @@ impl VirtualPtz {
         self.lock().faults = faults;
     }
 
+    pub fn faults(&self) -> PtzFaults {
+        self.lock().faults
+    }
+
+    /// The head's clock (the emulator paces and timestamps with it).
+    pub fn clock(&self) -> Arc<dyn Clock> {
+        self.clock.clone()
+    }
+
+    /// True when no pan/tilt command is waiting and an absolute move (if any) has arrived and
+    /// stopped. The emulator holds a VISCA socket until then.
+    pub fn pan_tilt_settled(&self) -> bool {
+        let now = self.clock.now();
+        let mut g = self.lock();
+        g.advance_to(now);
+        let waiting = g.pending.iter().any(|(_, c)| {
+            matches!(
+                c,
+                PtzCommand::PanTiltAbsolute { .. }
+                    | PtzCommand::PanTiltRate { .. }
+                    | PtzCommand::Stop
+            )
+        });
+        let arrived = match g.target_abs {
+            None => true,
+            Some((tp, tt)) => {
+                (g.pan - tp).abs() <= g.p.step_rad
+                    && (g.tilt - tt).abs() <= g.p.step_rad
+                    && g.pan_rate.abs() < 1e-3
+                    && g.tilt_rate.abs() < 1e-3
+            }
+        };
+        !waiting && arrived
+    }
+
+    /// True when no zoom command is waiting and the zoom has reached its target.
+    pub fn zoom_settled(&self) -> bool {
+        let now = self.clock.now();
+        let mut g = self.lock();
+        g.advance_to(now);
+        let waiting = g.pending.iter().any(|(_, c)| {
+            matches!(
+                c,
+                PtzCommand::Zoom { .. } | PtzCommand::ZoomTo { .. } | PtzCommand::ZoomDrive { .. }
+            )
+        });
+        !waiting && (g.zoom_pos - g.zoom_target).abs() < 1e-9
+    }
+
     /// Number of commands that reached the head (tests count traffic with it).
     pub fn commands_received(&self) -> u64 {
         self.lock().commands_received
@@ -307,13 +387,11 @@ impl PtzCamera for VirtualPtz {
         }
         let t = now - g.p.report_delay_s;
         let s = g.state_at(t);
-        Ok(PtzReport {
-            t_s: t,
-            pan_rad: s.pan_rad,
-            tilt_rad: s.tilt_rad,
-            zoom_state: s.zoom_pos.round() as u8,
-            zoom_pos: s.zoom_pos,
-        })
+        Ok(PtzReport::full(t, s.pan_rad, s.tilt_rad, s.zoom_pos))
+    }
+
+    fn min_interval_s(&self) -> f64 {
+        self.lock().p.min_interval_s
     }
 }
 

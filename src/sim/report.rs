@@ -1,7 +1,7 @@
 //! The accuracy report of a simulator run (the paper's Tables II and III on our simulator).
 //! Only this evaluation reads the truth.
 
-use super::runner::{FrameRecord, SimRun};
+use super::runner::{FrameRecord, PtzRunStats, SimRun};
 use crate::control::Mode;
 use crate::geometry;
 use serde::Serialize;
@@ -67,6 +67,7 @@ pub struct Report {
     pub lock: LockReport,
     pub rows: Vec<RowReport>,
     pub timing: TimingReport,
+    pub ptz: PtzRunStats,
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -239,6 +240,7 @@ impl Report {
                 pipeline_fraction_of_period: pipe_mean / 1e3 * o.fps,
                 render_ms_mean: mean(&render),
             },
+            ptz: run.ptz.clone(),
         }
     }
 
@@ -318,6 +320,20 @@ impl Report {
                 .map(|v| format!("{v:.2} s"))
                 .unwrap_or_else(|| "—".into()),
             100.0 * self.lock.time_tracking_fraction
+        );
+        let p = &self.ptz;
+        let _ = writeln!(
+            s,
+            "ptz ({}): {} commands sent ({} coalesced, {} unchanged), {} position queries, {} errors{}",
+            p.protocol,
+            p.worker.commands_sent,
+            p.worker.commands_coalesced,
+            p.worker.commands_unchanged,
+            p.worker.queries,
+            p.worker.errors,
+            p.emulator_requests
+                .map(|n| format!("; emulator saw {n} requests, {} refused for pacing", p.emulator_paced_out.unwrap_or(0)))
+                .unwrap_or_default()
         );
         let t = &self.timing;
         let _ = writeln!(

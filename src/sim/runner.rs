@@ -17,8 +17,11 @@ use crate::estimate::localiser::{
     DirectionModel, Estimate, HfovSource, Localiser, LocaliserParams, RangeFilter,
 };
 use crate::geometry::{self, CameraView, Vec3};
-use crate::ptz::virtual_ptz::{VirtualPtz, VirtualPtzParams};
-use crate::ptz::{PoseHistory, PtzCamera, ZoomTable};
+use crate::ptz::emulator::{EmulatedProtocol, Emulator, EmulatorConfig};
+use crate::ptz::limiter::{Limited, Limits};
+use crate::ptz::virtual_ptz::{PtzFaults, VirtualPtz, VirtualPtzParams};
+use crate::ptz::worker::{PtzWorker, WorkerParams, WorkerStats};
+use crate::ptz::{PtzCamera, ZoomTable};
 use crate::types::{Detection, PtzPose, RgbImage, Roi};
 use std::sync::Arc;
 use std::time::Instant;
@@ -40,6 +43,8 @@ pub enum SimError {
     Estimate(#[from] crate::estimate::EstimateError),
     #[error(transparent)]
     Detect(#[from] crate::detect::DetectError),
+    #[error("PTZ emulator: {0}")]
+    Ptz(#[from] crate::ptz::PtzError),
 }
 
 /// Which detector drives the loop.
@@ -82,6 +87,12 @@ pub struct SimOptions {
     pub cnn: CnnParams,
     /// Keep the rendered frames (for `--save-frames`); costs memory.
     pub keep_frames: bool,
+    /// Drive the virtual head through the emulator of this protocol on loopback (`--ptz`).
+    pub ptz_protocol: Option<EmulatedProtocol>,
+    /// Simulated times [start, end) during which the camera answers nothing (fault runs).
+    pub ptz_outage_s: Option<(f64, f64)>,
+    /// Client timeout over the real protocols, seconds of wall-clock time.
+    pub ptz_timeout_s: f64,
 }
 
 impl Default for SimOptions {
@@ -103,6 +114,9 @@ impl Default for SimOptions {
             traditional: TraditionalParams::default(),
             cnn: CnnParams::default(),
             keep_frames: false,
+            ptz_protocol: None,
+            ptz_outage_s: None,
+            ptz_timeout_s: 0.25,
         }
     }
 }
@@ -162,6 +176,20 @@ pub struct SimRun {
     pub rows: Vec<String>,
     pub frames: Vec<FrameRecord>,
     pub saved_frames: Vec<(u64, RgbImage)>,
+    pub ptz: PtzRunStats,
+}
+
+/// What the PTZ link did during a run.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct PtzRunStats {
+    pub protocol: String,
+    pub worker: WorkerStats,
+    /// Requests and faults seen by the emulator (absent in-process).
+    pub emulator_requests: Option<u64>,
+    pub emulator_paced_out: Option<u64>,
+    /// Wall-clock time of the PTZ transactions between two frames (synchronous in the simulator),
+    /// worst case; the appliance runs them on the worker thread instead (see `ptzloc bench`).
+    pub io_wall_ms_max: f64,
 }
 
 fn make_detector(choice: DetectorChoice, o: &SimOptions) -> Result<Box<dyn Detector>, SimError> {
@@ -242,8 +270,43 @@ pub fn run(
     ptz_params.initial_pan_rad = az0 + 3f64.to_radians();
     ptz_params.initial_tilt_rad = el0 - 2f64.to_radians();
     let zoom_table: ZoomTable = ptz_params.zoom_table.clone();
+    let limits = Limits {
+        pan_rad: ptz_params.pan_limits_rad,
+        tilt_rad: ptz_params.tilt_limits_rad,
+        max_rate_rad_s: ptz_params.max_rate_rad_s,
+        ..Limits::default()
+    };
+    let report_delay_s = ptz_params.report_delay_s;
     let head = VirtualPtz::new(ptz_params, Arc::new(clock.clone()));
-    let mut camera: Box<dyn PtzCamera> = Box::new(head.clone());
+    let clock_arc: Arc<dyn Clock> = Arc::new(clock.clone());
+    // In-process, or over a real protocol to the emulator on loopback sharing the same head. The
+    // client's position age is the head's report delay: a calibration the simulator knows.
+    let (raw_camera, emulator): (Box<dyn PtzCamera>, Option<Emulator>) = match o.ptz_protocol {
+        None => (Box::new(head.clone()), None),
+        Some(proto) => {
+            let listen = "127.0.0.1:0".parse().expect("literal address");
+            let cfg = EmulatorConfig::new(proto, listen, zoom_table.hfov_rad.len());
+            let emu = Emulator::start(cfg, head.clone())?;
+            let url = crate::ptz::url::CameraUrl::parse(&emu.url())?;
+            let mut oo = crate::ptz::url::OpenOptions::new(zoom_table.hfov_rad.len());
+            oo.timeout_s = Some(o.ptz_timeout_s);
+            oo.position_age_s = Some(report_delay_s);
+            (
+                crate::ptz::url::open(&url, &oo, clock_arc.clone())?,
+                Some(emu),
+            )
+        }
+    };
+    let protocol = raw_camera.protocol().to_string();
+    let camera = Limited::new(raw_camera, limits, clock_arc.clone());
+    let mut worker = PtzWorker::new(
+        camera,
+        WorkerParams {
+            poll_interval_s: o.poll_interval_s,
+            ..WorkerParams::default()
+        },
+    );
+    let mut io_wall_max = 0.0_f64;
     let mut controller = Controller::new(o.controller, zoom_table.clone(), o.width, o.height)?;
     let mut scene = SceneConfig::for_scene(scenario.backdrop, scenario.lighting);
     scene.width = o.width;
@@ -273,15 +336,13 @@ pub fn run(
     }
     let mut baseline = Localiser::new(lp.clone(), RangeFilter::Butterworth, o.seed)?;
     let mut unrefined_chain = Localiser::new(lp.clone(), RangeFilter::ApfEccentric, o.seed)?;
-    let mut history = PoseHistory::new(3.0, 0.1);
 
     let mut frames = Vec::with_capacity(total as usize);
     let mut saved = Vec::new();
     for cmd in controller.start() {
-        let _ = camera.command(cmd);
+        worker.submit(cmd);
     }
     let mut busy_until = 0.0_f64;
-    let mut next_poll = 0.0_f64;
     for k in 0..total {
         let t_exp = k as f64 * period;
         let t_traj = t0 + t_exp;
@@ -319,14 +380,19 @@ pub fn run(
             progress(k + 1, total);
             continue;
         }
-        // The PTZ worker's position replies up to the moment processing starts.
-        while next_poll <= start {
-            clock.set(next_poll.max(clock.now()));
-            if let Ok(r) = camera.query() {
-                history.push(r);
+        // The PTZ worker's transactions up to the moment processing starts.
+        if let Some((a, b)) = o.ptz_outage_s {
+            let silent = (a..b).contains(&t_exp);
+            if head.faults().silent != silent {
+                head.set_faults(PtzFaults {
+                    silent,
+                    ..head.faults()
+                });
             }
-            next_poll += o.poll_interval_s;
         }
+        let tio = Instant::now();
+        worker.run_until(&clock, start);
+        io_wall_max = io_wall_max.max(tio.elapsed().as_secs_f64());
         clock.set(start);
         // Truth for rendering (the simulator may read it; the pipeline may not).
         let h0 = head.true_state_at(t_exp - exposure / 2.0);
@@ -354,7 +420,7 @@ pub fn run(
 
         // ---- the pipeline: pixels and replies only from here ----
         let tp = Instant::now();
-        let pose = history.at(t_exp).unwrap_or(PtzPose {
+        let pose = worker.pose_at(t_exp).unwrap_or(PtzPose {
             pan_rad: 0.0,
             tilt_rad: 0.0,
             zoom_state: 0,
@@ -372,8 +438,11 @@ pub fn run(
         clock.set(busy_until);
         for cmd in controller.update(t_exp, detection.as_ref(), &pose, period) {
             // A lost command is not fatal: the next frame sends a fresh one.
-            let _ = camera.command(cmd);
+            worker.submit(cmd);
         }
+        let tio = Instant::now();
+        worker.run_until(&clock, busy_until);
+        io_wall_max = io_wall_max.max(tio.elapsed().as_secs_f64());
         for (i, chain) in chains.iter_mut().enumerate() {
             rec.estimates[i] = chain.update(t_exp, &pose, detection.as_ref());
         }
@@ -402,8 +471,18 @@ pub fn run(
         progress(k + 1, total);
     }
     for cmd in controller.stop() {
-        let _ = camera.command(cmd);
+        worker.submit(cmd);
     }
+    let end = clock.now() + 1.0;
+    worker.run_until(&clock, end);
+    let ptz = PtzRunStats {
+        protocol,
+        worker: worker.state.stats.clone(),
+        emulator_requests: emulator.as_ref().map(|e| e.stats().requests),
+        emulator_paced_out: emulator.as_ref().map(|e| e.stats().paced_out),
+        io_wall_ms_max: io_wall_max * 1e3,
+    };
+    drop(emulator);
     let mut names: Vec<String> = rows.iter().map(|r| r.0.to_string()).collect();
     names.push("traditional + BW 1 Hz".into());
     names.push("APF |φ|·ecc, unrefined".into());
@@ -413,5 +492,6 @@ pub fn run(
         rows: names,
         frames,
         saved_frames: saved,
+        ptz,
     })
 }

@@ -1,0 +1,254 @@
+//! Protocol units ↔ ours: pan/tilt counts ↔ radians, zoom positions ↔ zoom states, speed codes ↔
+//! rates. Every protocol client and its emulator share one [`ProtocolScale`], so a camera and the
+//! emulator of it agree by construction; a user's camera gets its own from the configuration.
+
+use super::PtzError;
+use serde::{Deserialize, Serialize};
+
+/// One axis: `rad = sign · (counts − centre) / counts_per_rad`, counts limited to `[min, max]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AxisScale {
+    pub centre: i64,
+    pub counts_per_rad: f64,
+    /// +1 when counts grow in our positive direction (pan left, tilt up), −1 when they grow the
+    /// other way (Panasonic AW: pan counts grow to the right, tilt counts downwards).
+    pub sign: f64,
+    pub min_count: i64,
+    pub max_count: i64,
+}
+
+impl AxisScale {
+    pub fn to_rad(&self, counts: i64) -> f64 {
+        self.sign * (counts - self.centre) as f64 / self.counts_per_rad
+    }
+
+    /// Counts for an angle, clamped to the axis' range.
+    pub fn to_counts(&self, rad: f64) -> i64 {
+        let c = self.centre as f64 + self.sign * rad * self.counts_per_rad;
+        (c.round() as i64).clamp(self.min_count, self.max_count)
+    }
+
+    /// The axis' range in our radians, smaller first.
+    pub fn limits_rad(&self) -> (f64, f64) {
+        let a = self.to_rad(self.min_count);
+        let b = self.to_rad(self.max_count);
+        (a.min(b), a.max(b))
+    }
+
+    pub fn in_range(&self, counts: i64) -> bool {
+        (self.min_count..=self.max_count).contains(&counts)
+    }
+}
+
+/// Zoom positions of the zoom states (the calibration of §III-E), increasing from wide to tele.
+/// Positions between states map linearly to fractional states.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ZoomScale {
+    pub positions: Vec<u32>,
+}
+
+impl ZoomScale {
+    /// `n` states spaced evenly over `[wide, tele]` (a starting point until the user calibrates).
+    pub fn linear(n: usize, wide: u32, tele: u32) -> Self {
+        let n = n.max(2);
+        ZoomScale {
+            positions: (0..n)
+                .map(|i| {
+                    (wide as f64 + (tele as f64 - wide as f64) * i as f64 / (n - 1) as f64).round()
+                        as u32
+                })
+                .collect(),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), PtzError> {
+        if self.positions.len() < 2 || self.positions.windows(2).any(|w| w[1] <= w[0]) {
+            return Err(PtzError::Config {
+                name: "zoom_positions",
+                value: format!("{:?}", self.positions),
+                allowed: "at least two positions, strictly increasing from wide to tele",
+            });
+        }
+        Ok(())
+    }
+
+    pub fn wide(&self) -> u32 {
+        self.positions[0]
+    }
+
+    pub fn tele(&self) -> u32 {
+        *self.positions.last().unwrap_or(&0)
+    }
+
+    /// The protocol position of a (fractional) zoom state.
+    pub fn position_of(&self, zoom_pos: f64) -> u32 {
+        let p = &self.positions;
+        let z = if zoom_pos.is_finite() { zoom_pos } else { 0.0 }.clamp(0.0, (p.len() - 1) as f64);
+        let i = (z.floor() as usize).min(p.len() - 2);
+        let k = z - i as f64;
+        (p[i] as f64 + k * (p[i + 1] as f64 - p[i] as f64)).round() as u32
+    }
+
+    /// The fractional zoom state of a protocol position (clamped to the table).
+    pub fn state_of(&self, position: u32) -> f64 {
+        let p = &self.positions;
+        if position <= p[0] {
+            return 0.0;
+        }
+        let last = p.len() - 1;
+        if position >= p[last] {
+            return last as f64;
+        }
+        let i = p.partition_point(|&q| q <= position) - 1;
+        i as f64 + (position - p[i]) as f64 / (p[i + 1] - p[i]) as f64
+    }
+}
+
+/// Speed codes: level 1..=`max_level` in either direction maps linearly to up to `max_rate_rad_s`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SpeedScale {
+    pub max_level: u32,
+    pub max_rate_rad_s: f64,
+}
+
+impl SpeedScale {
+    /// Signed level for a rate in our direction convention (0 = stop).
+    pub fn level(&self, rate_rad_s: f64) -> i32 {
+        if !rate_rad_s.is_finite() {
+            return 0;
+        }
+        let l = (rate_rad_s / self.max_rate_rad_s * self.max_level as f64).round();
+        l.clamp(-(self.max_level as f64), self.max_level as f64) as i32
+    }
+
+    pub fn rate(&self, level: i32) -> f64 {
+        level as f64 / self.max_level as f64 * self.max_rate_rad_s
+    }
+}
+
+/// Everything a protocol needs to convert between the wire and our units.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ProtocolScale {
+    pub pan: AxisScale,
+    pub tilt: AxisScale,
+    pub zoom: ZoomScale,
+    pub pan_speed: SpeedScale,
+    pub tilt_speed: SpeedScale,
+}
+
+impl ProtocolScale {
+    /// Panasonic AW-HE40 (DESIGN: pan 2D09h–D2F5h = ±175°, tilt 5555h = 90° up to 8E38h = 30°
+    /// down, both around 8000h and growing right/down: 121.36 counts per degree; zoom 555h–FFFh;
+    /// speed codes 01–99 around 50).
+    pub fn panasonic_he40(zoom_states: usize) -> Self {
+        // (D2F5h − 8000h) / 175° = 21237 / 175 = 121.35; (8000h − 5555h) / 90° = 121.37.
+        let per_rad = 121.36_f64.to_degrees();
+        ProtocolScale {
+            pan: AxisScale {
+                centre: 0x8000,
+                counts_per_rad: per_rad,
+                sign: -1.0,
+                min_count: 0x2D09,
+                max_count: 0xD2F5,
+            },
+            tilt: AxisScale {
+                centre: 0x8000,
+                counts_per_rad: per_rad,
+                sign: -1.0,
+                min_count: 0x5555,
+                max_count: 0x8E38,
+            },
+            zoom: ZoomScale::linear(zoom_states, 0x555, 0xFFF),
+            pan_speed: SpeedScale {
+                max_level: 49,
+                max_rate_rad_s: 60f64.to_radians(),
+            },
+            tilt_speed: SpeedScale {
+                max_level: 49,
+                max_rate_rad_s: 60f64.to_radians(),
+            },
+        }
+    }
+
+    /// A Sony-style VISCA camera (SRG-300H-like: pan ±170° = DE00h–2200h, 51.2 counts per degree,
+    /// growing to the right; tilt −20°…+90° growing upwards; zoom 0000h–4000h optical; pan speed
+    /// 01–18h, tilt 01–17h).
+    pub fn visca_sony(zoom_states: usize) -> Self {
+        let per_rad = 51.2_f64.to_degrees();
+        ProtocolScale {
+            pan: AxisScale {
+                centre: 0,
+                counts_per_rad: per_rad,
+                sign: -1.0,
+                min_count: -8704,
+                max_count: 8704,
+            },
+            tilt: AxisScale {
+                centre: 0,
+                counts_per_rad: per_rad,
+                sign: 1.0,
+                min_count: -1024,
+                max_count: 4608,
+            },
+            zoom: ZoomScale::linear(zoom_states, 0, 0x4000),
+            pan_speed: SpeedScale {
+                max_level: 0x18,
+                max_rate_rad_s: 60f64.to_radians(),
+            },
+            tilt_speed: SpeedScale {
+                max_level: 0x17,
+                max_rate_rad_s: 60f64.to_radians(),
+            },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn he40_limits_match_the_published_degrees() {
+        let s = ProtocolScale::panasonic_he40(8);
+        let (pl, ph) = s.pan.limits_rad();
+        // 2D09h is 175° to the left... of 8000h in counts, i.e. our +175° (pan positive left).
+        assert!((s.pan.to_rad(0x2D09).to_degrees() - 175.0).abs() < 0.01);
+        assert!((ph.to_degrees() - 175.0).abs() < 0.01 && (pl.to_degrees() + 175.0).abs() < 0.01);
+        assert!((s.tilt.to_rad(0x5555).to_degrees() - 90.0).abs() < 0.01);
+        assert!((s.tilt.to_rad(0x8E38).to_degrees() + 30.0).abs() < 0.01);
+        assert_eq!(s.pan.to_counts(0.0), 0x8000);
+        // Beyond the range, counts clamp.
+        assert_eq!(s.tilt.to_counts(2.0), 0x5555);
+    }
+
+    #[test]
+    fn zoom_positions_round_trip_between_states() {
+        let z = ZoomScale::linear(8, 0x555, 0xFFF);
+        assert!(z.validate().is_ok());
+        assert_eq!(z.position_of(0.0), 0x555);
+        assert_eq!(z.position_of(7.0), 0xFFF);
+        for k in 0..=70 {
+            let s = k as f64 / 10.0;
+            let back = z.state_of(z.position_of(s));
+            // One count of 3 hex digits is 1/390 of a state.
+            assert!((back - s).abs() < 0.003, "{s} -> {back}");
+        }
+        assert!(ZoomScale {
+            positions: vec![5, 5]
+        }
+        .validate()
+        .is_err());
+    }
+
+    #[test]
+    fn speed_levels_saturate_and_keep_sign() {
+        let s = SpeedScale {
+            max_level: 49,
+            max_rate_rad_s: 1.0,
+        };
+        assert_eq!(s.level(0.5), 25);
+        assert_eq!(s.level(-9.0), -49);
+        assert_eq!(s.level(0.004), 0);
+        assert!((s.rate(49) - 1.0).abs() < 1e-12);
+    }
+}

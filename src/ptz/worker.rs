@@ -1,0 +1,476 @@
+//! The PTZ worker between the control loop and the camera (§III-E's ~130 ms control latency is
+//! why it exists): the frame loop hands it commands and asks it for the pose at a frame's exposure
+//! time, and never waits for the network or the serial line.
+//!
+//! Scheduling, one transaction at a time and at least the protocol's minimum interval apart:
+//! pan/tilt commands share one slot and the newest wins (a rate that is stale by one frame is
+//! worth nothing); zoom commands share another; a stop goes before everything else; position
+//! queries run every `poll_interval_s` and alternate with commands when both are waiting, so
+//! neither starves on a slow protocol. A command whose bytes equal the last one sent is dropped
+//! without a transaction. Failures back off (50 ms doubling to 1 s); a failed stop, zoom or
+//! absolute move is retried, a failed rate is not (the next frame brings a fresh one). Every
+//! position reply is timestamped and goes into a [`PoseHistory`].
+//!
+//! The same state machine runs synchronously on the simulator's virtual time ([`PtzWorker`]) and on
+//! its own thread in the appliance ([`ThreadedWorker`]).
+
+use super::{PoseHistory, PtzCamera, PtzCommand, PtzError, PtzReport};
+use crate::clock::{Clock, ManualClock};
+use crate::types::PtzPose;
+use serde::Serialize;
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorkerParams {
+    pub poll_interval_s: f64,
+    pub backoff_min_s: f64,
+    pub backoff_max_s: f64,
+    /// How much pose history to keep, and how far past the newest reply to extrapolate.
+    pub history_s: f64,
+    pub max_extrapolation_s: f64,
+}
+
+impl Default for WorkerParams {
+    fn default() -> Self {
+        WorkerParams {
+            poll_interval_s: 0.04,
+            backoff_min_s: 0.05,
+            backoff_max_s: 1.0,
+            history_s: 3.0,
+            max_extrapolation_s: 0.1,
+        }
+    }
+}
+
+/// Counters for reports and `STATUS=` lines.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct WorkerStats {
+    pub commands_sent: u64,
+    pub commands_coalesced: u64,
+    pub commands_unchanged: u64,
+    pub queries: u64,
+    pub errors: u64,
+    pub consecutive_failures: u32,
+    pub last_error: Option<String>,
+    /// Time of the last transaction that succeeded.
+    pub last_ok_s: Option<f64>,
+}
+
+/// One transaction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Job {
+    Command(PtzCommand),
+    Query,
+}
+
+/// The scheduling state (no I/O).
+#[derive(Debug, Clone)]
+pub struct WorkerState {
+    p: WorkerParams,
+    motion: Option<PtzCommand>,
+    zoom: Option<PtzCommand>,
+    last_tx: f64,
+    /// Commands sent since the last query.
+    commands_since_query: u32,
+    /// Commands allowed between two queries when both are waiting.
+    pub commands_per_query: u32,
+    next_poll: f64,
+    backoff_until: f64,
+    history: PoseHistory,
+    pub stats: WorkerStats,
+}
+
+fn is_zoom(c: &PtzCommand) -> bool {
+    matches!(
+        c,
+        PtzCommand::Zoom { .. } | PtzCommand::ZoomTo { .. } | PtzCommand::ZoomDrive { .. }
+    )
+}
+
+/// Position replies arrive at most every max(poll interval, two transactions) on a paced protocol
+/// (queries alternate with commands); extrapolate over about two such gaps.
+fn extrapolation_for(p: &WorkerParams, min_interval_s: f64) -> WorkerParams {
+    let gap = p.poll_interval_s.max(2.0 * min_interval_s);
+    WorkerParams {
+        max_extrapolation_s: p.max_extrapolation_s.max(2.0 * gap),
+        ..*p
+    }
+}
+
+impl WorkerState {
+    pub fn new(p: WorkerParams) -> Self {
+        WorkerState {
+            history: PoseHistory::new(p.history_s, p.max_extrapolation_s),
+            p,
+            motion: None,
+            zoom: None,
+            last_tx: f64::NEG_INFINITY,
+            commands_since_query: 0,
+            commands_per_query: 1,
+            next_poll: f64::NEG_INFINITY,
+            backoff_until: f64::NEG_INFINITY,
+            stats: WorkerStats::default(),
+        }
+    }
+
+    pub fn submit(&mut self, cmd: PtzCommand) {
+        let slot = if is_zoom(&cmd) {
+            &mut self.zoom
+        } else {
+            &mut self.motion
+        };
+        if slot.is_some() {
+            self.stats.commands_coalesced += 1;
+        }
+        *slot = Some(cmd);
+    }
+
+    pub fn has_pending_commands(&self) -> bool {
+        self.motion.is_some() || self.zoom.is_some()
+    }
+
+    fn earliest(&self, min_interval_s: f64) -> f64 {
+        (self.last_tx + min_interval_s).max(self.backoff_until)
+    }
+
+    /// When the next transaction is due.
+    pub fn next_due(&self, min_interval_s: f64) -> f64 {
+        let e = self.earliest(min_interval_s);
+        if self.has_pending_commands() {
+            e
+        } else {
+            e.max(self.next_poll)
+        }
+    }
+
+    /// The transaction to run at `now`, if one is due.
+    pub fn take_job(&mut self, now: f64, min_interval_s: f64) -> Option<Job> {
+        if now < self.earliest(min_interval_s) {
+            return None;
+        }
+        let query_due = now >= self.next_poll;
+        if matches!(self.motion, Some(PtzCommand::Stop)) {
+            return self.motion.take().map(Job::Command);
+        }
+        if query_due
+            && (self.commands_since_query >= self.commands_per_query
+                || !self.has_pending_commands())
+        {
+            return Some(Job::Query);
+        }
+        if let Some(c) = self.motion.take() {
+            return Some(Job::Command(c));
+        }
+        if let Some(c) = self.zoom.take() {
+            return Some(Job::Command(c));
+        }
+        query_due.then_some(Job::Query)
+    }
+
+    /// Records the outcome of a job that was run at `now` (`None` result: dropped unsent).
+    pub fn finish(
+        &mut self,
+        job: Job,
+        result: Option<Result<Option<PtzReport>, PtzError>>,
+        now: f64,
+    ) {
+        let Some(result) = result else {
+            self.stats.commands_unchanged += 1;
+            return;
+        };
+        self.last_tx = now;
+        match job {
+            Job::Command(_) => self.commands_since_query += 1,
+            Job::Query => self.commands_since_query = 0,
+        }
+        if job == Job::Query {
+            self.next_poll = if self.next_poll + self.p.poll_interval_s < now {
+                now + self.p.poll_interval_s
+            } else {
+                self.next_poll + self.p.poll_interval_s
+            };
+        }
+        match result {
+            Ok(report) => {
+                match job {
+                    Job::Command(_) => self.stats.commands_sent += 1,
+                    Job::Query => self.stats.queries += 1,
+                }
+                if let Some(r) = report {
+                    self.history.push(r);
+                }
+                self.stats.consecutive_failures = 0;
+                self.stats.last_ok_s = Some(now);
+                self.backoff_until = f64::NEG_INFINITY;
+            }
+            Err(e) => {
+                self.stats.errors += 1;
+                self.stats.consecutive_failures += 1;
+                self.stats.last_error = Some(e.to_string());
+                let n = self.stats.consecutive_failures.min(16) as i32;
+                let backoff = (self.p.backoff_min_s * 2f64.powi(n - 1)).min(self.p.backoff_max_s);
+                self.backoff_until = now + backoff;
+                if let Job::Command(c) = job {
+                    let retry = !matches!(c, PtzCommand::PanTiltRate { .. });
+                    if retry && e.is_transient() {
+                        let slot = if is_zoom(&c) {
+                            &mut self.zoom
+                        } else {
+                            &mut self.motion
+                        };
+                        if slot.is_none() {
+                            *slot = Some(c);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    pub fn pose_at(&self, t: f64) -> Option<PtzPose> {
+        self.history.at(t)
+    }
+
+    pub fn history(&self) -> &PoseHistory {
+        &self.history
+    }
+}
+
+/// Runs one job against the camera (the I/O part).
+fn execute(camera: &mut dyn PtzCamera, job: Job) -> Option<Result<Option<PtzReport>, PtzError>> {
+    match job {
+        Job::Command(c) => {
+            if !camera.would_send(&c) {
+                return None;
+            }
+            Some(camera.command(c).map(|_| None))
+        }
+        Job::Query => Some(camera.query().map(Some)),
+    }
+}
+
+/// The worker driven synchronously on virtual time (the simulator).
+pub struct PtzWorker<C: PtzCamera> {
+    pub state: WorkerState,
+    pub camera: C,
+}
+
+impl<C: PtzCamera> PtzWorker<C> {
+    pub fn new(camera: C, p: WorkerParams) -> Self {
+        let p = extrapolation_for(&p, camera.min_interval_s());
+        PtzWorker {
+            state: WorkerState::new(p),
+            camera,
+        }
+    }
+
+    pub fn submit(&mut self, cmd: PtzCommand) {
+        self.state.submit(cmd);
+    }
+
+    /// Runs every transaction due up to time `t`, moving the virtual clock to each one's time.
+    pub fn run_until(&mut self, clock: &ManualClock, t: f64) {
+        let mi = self.camera.min_interval_s();
+        loop {
+            let due = self.state.next_due(mi).max(clock.now());
+            if due > t {
+                break;
+            }
+            clock.set(due);
+            let Some(job) = self.state.take_job(due, mi) else {
+                break;
+            };
+            let r = execute(&mut self.camera, job);
+            self.state.finish(job, r, due);
+        }
+        clock.set(t.max(clock.now()));
+    }
+
+    pub fn pose_at(&self, t: f64) -> Option<PtzPose> {
+        self.state.pose_at(t)
+    }
+}
+
+struct Shared {
+    state: Mutex<WorkerState>,
+    wake: Condvar,
+    stop: Mutex<bool>,
+}
+
+/// The worker on its own thread (the appliance). Every method takes the state's lock only for
+/// bookkeeping, never across I/O, so the frame loop is not delayed by the camera.
+pub struct ThreadedWorker {
+    shared: Arc<Shared>,
+    thread: Option<JoinHandle<()>>,
+    protocol: &'static str,
+}
+
+impl ThreadedWorker {
+    pub fn spawn(
+        mut camera: Box<dyn PtzCamera>,
+        clock: Arc<dyn Clock>,
+        p: WorkerParams,
+    ) -> std::io::Result<Self> {
+        let p = extrapolation_for(&p, camera.min_interval_s());
+        let shared = Arc::new(Shared {
+            state: Mutex::new(WorkerState::new(p)),
+            wake: Condvar::new(),
+            stop: Mutex::new(false),
+        });
+        let protocol = camera.protocol();
+        let sh = shared.clone();
+        let thread = std::thread::Builder::new()
+            .name("ptz".into())
+            .spawn(move || {
+                let mi = camera.min_interval_s();
+                loop {
+                    let job = {
+                        let mut st = sh.state.lock().unwrap_or_else(|e| e.into_inner());
+                        let stopping = *sh.stop.lock().unwrap_or_else(|e| e.into_inner());
+                        if stopping && !st.has_pending_commands() {
+                            return;
+                        }
+                        let now = clock.now();
+                        match st.take_job(now, mi) {
+                            Some(Job::Query) if stopping => None,
+                            Some(j) => Some(j),
+                            None => {
+                                let wait = (st.next_due(mi) - now).clamp(0.0005, 0.5);
+                                let _ = sh
+                                    .wake
+                                    .wait_timeout(st, Duration::from_secs_f64(wait))
+                                    .unwrap_or_else(|e| e.into_inner());
+                                None
+                            }
+                        }
+                    };
+                    if let Some(job) = job {
+                        let r = execute(camera.as_mut(), job);
+                        let now = clock.now();
+                        sh.state
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .finish(job, r, now);
+                    }
+                }
+            })?;
+        Ok(ThreadedWorker {
+            shared,
+            thread: Some(thread),
+            protocol,
+        })
+    }
+
+    pub fn submit(&self, cmd: PtzCommand) {
+        self.shared
+            .state
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .submit(cmd);
+        self.shared.wake.notify_one();
+    }
+
+    pub fn pose_at(&self, t: f64) -> Option<PtzPose> {
+        self.shared
+            .state
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .pose_at(t)
+    }
+
+    pub fn stats(&self) -> WorkerStats {
+        self.shared
+            .state
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .stats
+            .clone()
+    }
+
+    pub fn protocol(&self) -> &'static str {
+        self.protocol
+    }
+
+    /// Sends a stop, waits up to `timeout` for it (and any other pending command) to go out, and
+    /// ends the thread. Returns false if the camera did not take the stop in time.
+    pub fn shutdown(mut self, timeout: Duration) -> bool {
+        self.submit(PtzCommand::Stop);
+        *self.shared.stop.lock().unwrap_or_else(|e| e.into_inner()) = true;
+        self.shared.wake.notify_one();
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < timeout {
+            if self.thread.as_ref().is_some_and(|t| t.is_finished()) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let sent = self.thread.as_ref().is_some_and(|t| t.is_finished());
+        if sent {
+            if let Some(t) = self.thread.take() {
+                let _ = t.join();
+            }
+        }
+        sent && self.stats().consecutive_failures == 0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stop_goes_first_and_rates_coalesce() {
+        let mut s = WorkerState::new(WorkerParams::default());
+        s.submit(PtzCommand::Zoom { state: 2 });
+        s.submit(PtzCommand::PanTiltRate {
+            pan_rad_s: 0.1,
+            tilt_rad_s: 0.0,
+        });
+        s.submit(PtzCommand::PanTiltRate {
+            pan_rad_s: 0.2,
+            tilt_rad_s: 0.0,
+        });
+        assert_eq!(s.stats.commands_coalesced, 1);
+        s.submit(PtzCommand::Stop);
+        assert_eq!(s.take_job(0.0, 0.13), Some(Job::Command(PtzCommand::Stop)));
+        s.finish(Job::Command(PtzCommand::Stop), Some(Ok(None)), 0.0);
+        // The next transaction waits for the minimum interval; then a query (due) alternates with
+        // the waiting zoom.
+        assert_eq!(s.take_job(0.1, 0.13), None);
+        assert!((s.next_due(0.13) - 0.13).abs() < 1e-12);
+        assert_eq!(s.take_job(0.13, 0.13), Some(Job::Query));
+        s.finish(Job::Query, Some(Ok(None)), 0.13);
+        assert_eq!(
+            s.take_job(0.26, 0.13),
+            Some(Job::Command(PtzCommand::Zoom { state: 2 }))
+        );
+    }
+
+    #[test]
+    fn failures_back_off_and_a_failed_stop_is_retried() {
+        let mut s = WorkerState::new(WorkerParams::default());
+        s.submit(PtzCommand::Stop);
+        let job = s.take_job(0.0, 0.0).unwrap();
+        s.finish(job, Some(Err(PtzError::Timeout { timeout_ms: 300 })), 0.0);
+        assert!((s.next_due(0.0) - 0.05).abs() < 1e-12);
+        let job = s.take_job(0.05, 0.0).unwrap();
+        assert_eq!(job, Job::Command(PtzCommand::Stop));
+        s.finish(job, Some(Err(PtzError::Timeout { timeout_ms: 300 })), 0.05);
+        // Doubled.
+        assert!((s.next_due(0.0) - 0.15).abs() < 1e-12);
+        assert_eq!(s.stats.consecutive_failures, 2);
+        // A failed rate is not retried.
+        let mut s = WorkerState::new(WorkerParams::default());
+        let rate = PtzCommand::PanTiltRate {
+            pan_rad_s: 0.1,
+            tilt_rad_s: 0.0,
+        };
+        s.submit(rate);
+        s.next_poll = 1.0;
+        let job = s.take_job(0.0, 0.0).unwrap();
+        s.finish(job, Some(Err(PtzError::Busy)), 0.0);
+        assert!(!s.has_pending_commands());
+    }
+}

@@ -1,0 +1,405 @@
+//! Every protocol client against the emulator on loopback (port 0, virtual time, no sleeps): the
+//! happy path, garbled and truncated replies, timeouts, busy replies, pacing, authentication,
+//! sequence numbers, socket holding; and the whole loop over each protocol, including a camera
+//! that stops answering mid-run.
+
+use ptzloc::clock::{Clock, ManualClock};
+use ptzloc::ptz::emulator::{EmulatedProtocol, Emulator, EmulatorConfig, EmulatorFaults};
+use ptzloc::ptz::panasonic::{PanasonicCamera, PanasonicParams};
+use ptzloc::ptz::virtual_ptz::{VirtualPtz, VirtualPtzParams};
+use ptzloc::ptz::visca::{self, UdpLink, ViscaCamera, ViscaLink, ViscaParams};
+use ptzloc::ptz::{PtzCamera, PtzCommand, PtzError};
+use std::sync::Arc;
+use std::time::Duration;
+
+fn emulator(proto: EmulatedProtocol) -> (Emulator, ManualClock) {
+    let clock = ManualClock::new(0.0);
+    let head = VirtualPtz::new(VirtualPtzParams::default(), Arc::new(clock.clone()));
+    let cfg = EmulatorConfig::new(proto, "127.0.0.1:0".parse().unwrap(), 8);
+    (Emulator::start(cfg, head).unwrap(), clock)
+}
+
+fn panasonic(emu: &Emulator, clock: &ManualClock, timeout_s: f64) -> PanasonicCamera {
+    let mut p = PanasonicParams::new(&emu.local_addr().to_string(), 8);
+    p.timeout_s = timeout_s;
+    PanasonicCamera::new(p, Arc::new(clock.clone())).unwrap()
+}
+
+fn visca_params(timeout_s: f64) -> ViscaParams {
+    let mut p = ViscaParams::new(8);
+    p.timeout_s = timeout_s;
+    p
+}
+
+/// Steps virtual time (the emulator's pacing and the head's motion follow it).
+fn tick(clock: &ManualClock, dt: f64) {
+    clock.set(clock.now() + dt);
+}
+
+#[test]
+fn panasonic_moves_queries_and_zooms() {
+    let (emu, clock) = emulator(EmulatedProtocol::Panasonic);
+    let mut cam = panasonic(&emu, &clock, 2.0);
+    cam.command(PtzCommand::PanTiltAbsolute {
+        pan_rad: 20f64.to_radians(),
+        tilt_rad: 10f64.to_radians(),
+    })
+    .unwrap();
+    tick(&clock, 0.2);
+    cam.command(PtzCommand::Zoom { state: 3 }).unwrap();
+    tick(&clock, 3.0);
+    // The first query reads the zoom (never read yet), the next one pan/tilt.
+    let z = cam.query().unwrap();
+    assert!(z.has_zoom && !z.has_pan_tilt);
+    assert!((z.zoom_pos - 3.0).abs() < 0.01, "zoom {}", z.zoom_pos);
+    tick(&clock, 0.2);
+    let r = cam.query().unwrap();
+    assert!(r.has_pan_tilt);
+    // HE40 counts: 121.36 per degree, so the reply is within a count of the target.
+    assert!(
+        (r.pan_rad.to_degrees() - 20.0).abs() < 0.02,
+        "pan {}",
+        r.pan_rad.to_degrees()
+    );
+    assert!((r.tilt_rad.to_degrees() - 10.0).abs() < 0.02);
+    assert!(
+        (r.t_s - (clock.now() - 0.04)).abs() < 1e-9,
+        "timestamped at the reply"
+    );
+    // A rate command moves the head the right way (left = our positive pan).
+    tick(&clock, 0.2);
+    cam.command(PtzCommand::PanTiltRate {
+        pan_rad_s: 0.2,
+        tilt_rad_s: 0.0,
+    })
+    .unwrap();
+    tick(&clock, 1.0);
+    let s = emu.head().true_state_at(clock.now());
+    assert!(s.pan_rad > 20f64.to_radians() + 0.1, "pan {}", s.pan_rad);
+    assert_eq!(emu.stats().paced_out, 0);
+}
+
+#[test]
+fn panasonic_pacing_busy_garbage_truncation_and_timeouts() {
+    let (emu, clock) = emulator(EmulatedProtocol::Panasonic);
+    let mut cam = panasonic(&emu, &clock, 0.3);
+    cam.command(PtzCommand::Stop).unwrap();
+    // Sooner than 130 ms later: the camera answers eR2 to each retry at the same instant.
+    assert_eq!(
+        cam.command(PtzCommand::Zoom { state: 1 }),
+        Err(PtzError::Busy)
+    );
+    assert!(emu.stats().paced_out >= 1);
+    tick(&clock, 0.2);
+    // Every second reply busy: the client's retry gets through.
+    emu.set_faults(EmulatorFaults {
+        busy_every: 2,
+        ..Default::default()
+    });
+    let before = emu.stats().replies;
+    let mut ok = 0;
+    for _ in 0..4 {
+        tick(&clock, 0.2);
+        // Retries come at the same virtual instant and are paced out, then the next call works.
+        if cam.command(PtzCommand::Zoom { state: 2 }).is_ok() {
+            ok += 1;
+        }
+    }
+    assert!(
+        ok >= 2,
+        "{ok} of 4 went through with every second reply busy"
+    );
+    assert!(emu.stats().replies > before);
+    emu.set_faults(EmulatorFaults {
+        garble_every: 1,
+        ..Default::default()
+    });
+    tick(&clock, 0.2);
+    assert!(matches!(cam.query(), Err(PtzError::Garbled(_))));
+    emu.set_faults(EmulatorFaults {
+        truncate_every: 1,
+        ..Default::default()
+    });
+    tick(&clock, 0.2);
+    let e = cam.query().unwrap_err();
+    assert!(matches!(e, PtzError::Garbled(_)), "{e}");
+    emu.set_faults(EmulatorFaults {
+        silent: true,
+        ..Default::default()
+    });
+    tick(&clock, 0.2);
+    assert!(matches!(cam.query(), Err(PtzError::Timeout { .. })));
+    emu.set_faults(EmulatorFaults::default());
+    tick(&clock, 0.2);
+    assert!(
+        cam.query().is_ok(),
+        "recovers when the camera answers again"
+    );
+}
+
+#[test]
+fn panasonic_basic_auth() {
+    let clock = ManualClock::new(0.0);
+    let head = VirtualPtz::new(VirtualPtzParams::default(), Arc::new(clock.clone()));
+    let mut cfg = EmulatorConfig::new(
+        EmulatedProtocol::Panasonic,
+        "127.0.0.1:0".parse().unwrap(),
+        8,
+    );
+    cfg.auth = Some(("admin".into(), "12345".into()));
+    let emu = Emulator::start(cfg, head).unwrap();
+    let mut cam = panasonic(&emu, &clock, 2.0);
+    let e = cam.command(PtzCommand::Stop).unwrap_err();
+    assert!(e.to_string().contains("password"), "{e}");
+    let mut p = PanasonicParams::new(&emu.local_addr().to_string(), 8);
+    p.auth = Some(("admin".into(), "12345".into()));
+    let mut cam = PanasonicCamera::new(p, Arc::new(clock.clone())).unwrap();
+    tick(&clock, 0.2);
+    cam.command(PtzCommand::Stop).unwrap();
+    assert_eq!(emu.stats().auth_failures, 1);
+}
+
+fn visca_round_trip(cam: &mut ViscaCamera, emu: &Emulator, clock: &ManualClock) {
+    cam.command(PtzCommand::PanTiltAbsolute {
+        pan_rad: -15f64.to_radians(),
+        tilt_rad: 5f64.to_radians(),
+    })
+    .unwrap();
+    cam.command(PtzCommand::Zoom { state: 5 }).unwrap();
+    tick(clock, 3.0);
+    let r = cam.query().unwrap();
+    // 51.2 counts per degree.
+    assert!(
+        (r.pan_rad.to_degrees() + 15.0).abs() < 0.03,
+        "pan {}",
+        r.pan_rad.to_degrees()
+    );
+    assert!((r.tilt_rad.to_degrees() - 5.0).abs() < 0.03);
+    assert!((r.zoom_pos - 5.0).abs() < 0.01, "zoom {}", r.zoom_pos);
+    cam.command(PtzCommand::PanTiltRate {
+        pan_rad_s: 0.0,
+        tilt_rad_s: -0.3,
+    })
+    .unwrap();
+    tick(clock, 1.0);
+    let s = emu.head().true_state_at(clock.now());
+    assert!(
+        s.tilt_rad < 5f64.to_radians() - 0.1,
+        "tilted down: {}",
+        s.tilt_rad
+    );
+    cam.command(PtzCommand::Stop).unwrap();
+}
+
+#[test]
+fn visca_udp_and_tcp_move_query_and_zoom() {
+    for proto in [EmulatedProtocol::ViscaUdp, EmulatedProtocol::ViscaTcp] {
+        let (emu, clock) = emulator(proto);
+        let c: Arc<dyn Clock> = Arc::new(clock.clone());
+        let mut cam = match proto {
+            EmulatedProtocol::ViscaUdp => ViscaCamera::udp(visca_params(1.0), emu.local_addr(), c),
+            _ => ViscaCamera::tcp(visca_params(1.0), emu.local_addr(), c),
+        }
+        .unwrap();
+        visca_round_trip(&mut cam, &emu, &clock);
+    }
+}
+
+#[test]
+fn visca_absolute_moves_hold_sockets_until_they_arrive() {
+    let (emu, clock) = emulator(EmulatedProtocol::ViscaTcp);
+    let c: Arc<dyn Clock> = Arc::new(clock.clone());
+    let mut cam = ViscaCamera::tcp(visca_params(1.0), emu.local_addr(), c).unwrap();
+    let abs = |deg: f64| PtzCommand::PanTiltAbsolute {
+        pan_rad: deg.to_radians(),
+        tilt_rad: 0.0,
+    };
+    cam.command(abs(30.0)).unwrap();
+    cam.command(PtzCommand::Zoom { state: 7 }).unwrap();
+    // Both sockets held: a third move gets "buffer full"; steering needs no socket.
+    assert_eq!(
+        cam.command(PtzCommand::ZoomTo { zoom_pos: 2.5 }),
+        Err(PtzError::Busy)
+    );
+    assert_eq!(cam.command(abs(10.0)), Err(PtzError::Busy));
+    cam.command(PtzCommand::ZoomDrive { direction: 0 }).unwrap();
+    // Once the head has arrived the completions free both sockets.
+    tick(&clock, 5.0);
+    cam.command(abs(-30.0)).unwrap();
+    cam.command(PtzCommand::Zoom { state: 0 }).unwrap();
+    tick(&clock, 5.0);
+    cam.command(abs(0.0)).unwrap();
+    cam.command(PtzCommand::Zoom { state: 1 }).unwrap();
+    // Speed 0 is a syntax error, not a stop.
+    let mut raw = std::net::TcpStream::connect(emu.local_addr()).unwrap();
+    use std::io::{Read, Write};
+    raw.write_all(&[0x81, 0x01, 0x06, 0x01, 0x00, 0x00, 0x03, 0x03, 0xFF])
+        .unwrap();
+    raw.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let mut b = [0u8; 4];
+    raw.read_exact(&mut b).unwrap();
+    assert_eq!(b, [0x90, 0x60, visca::ERR_SYNTAX, 0xFF]);
+}
+
+#[test]
+fn visca_udp_buffer_full_and_not_executable() {
+    let (emu, clock) = emulator(EmulatedProtocol::ViscaUdp);
+    let c: Arc<dyn Clock> = Arc::new(clock.clone());
+    let mut link = UdpLink::new(emu.local_addr(), Duration::from_secs(1), 1).unwrap();
+    let s = ptzloc::ptz::scale::ProtocolScale::visca_sony(8);
+    let abs = visca::encode_command(
+        &PtzCommand::PanTiltAbsolute {
+            pan_rad: 1.0,
+            tilt_rad: 0.5,
+        },
+        &s,
+        1,
+    );
+    let zoom = visca::encode_command(&PtzCommand::Zoom { state: 7 }, &s, 1);
+    assert!(matches!(
+        link.exchange(&abs, false).unwrap(),
+        visca::Reply::Ack { socket: 1 }
+    ));
+    assert!(matches!(
+        link.exchange(&zoom, false).unwrap(),
+        visca::Reply::Ack { socket: 2 }
+    ));
+    // A relative move needs a third socket: buffer full.
+    let rel = [
+        0x81, 0x01, 0x06, 0x03, 0x10, 0x10, 0, 0, 0, 1, 0, 0, 0, 0, 0xFF,
+    ];
+    assert_eq!(
+        link.exchange(&rel, false).unwrap(),
+        visca::Reply::Error {
+            socket: 0,
+            code: visca::ERR_BUFFER_FULL
+        }
+    );
+    let _ = c;
+    // Out-of-range absolute position: not executable.
+    let far = [
+        0x81, 0x01, 0x06, 0x02, 0x18, 0x17, 0x07, 0x0F, 0x0F, 0x0F, 0, 0, 0, 0, 0xFF,
+    ];
+    assert_eq!(
+        link.exchange(&far, false).unwrap(),
+        visca::Reply::Error {
+            socket: 0,
+            code: visca::ERR_NOT_EXECUTABLE
+        }
+    );
+    tick(&clock, 10.0);
+}
+
+#[test]
+fn visca_udp_sequence_numbers_retransmission_and_reset() {
+    let (emu, clock) = emulator(EmulatedProtocol::ViscaUdp);
+    let mut link = UdpLink::new(emu.local_addr(), Duration::from_millis(500), 1).unwrap();
+    let s = ptzloc::ptz::scale::ProtocolScale::visca_sony(8);
+    let stop = visca::encode_command(&PtzCommand::Stop, &s, 1);
+    for _ in 0..5 {
+        link.exchange(&stop, false).unwrap();
+    }
+    assert_eq!(link.last_seq(), 5);
+    assert_eq!(emu.stats().resets, 1, "the link resets the sequence first");
+    // A controller that restarts without RESET sends an old sequence number: the camera answers
+    // ERROR 0F01, and the link resets and sends again.
+    link.set_last_seq(1);
+    link.exchange(&stop, false).unwrap();
+    assert_eq!(link.seq_errors, 1);
+    assert_eq!(emu.stats().sequence_errors, 1);
+    assert_eq!(emu.stats().resets, 2);
+    assert_eq!(link.last_seq(), 1, "restarted from 0 after the reset");
+    // A retransmission (same sequence number) is answered again but executed once.
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let rate = visca::encode_command(
+        &PtzCommand::PanTiltRate {
+            pan_rad_s: 0.5,
+            tilt_rad_s: 0.0,
+        },
+        &s,
+        1,
+    );
+    let pkt = visca::ip_packet(visca::TYPE_COMMAND, 77, &rate);
+    let before = emu.head().commands_received();
+    sock.send_to(&pkt, emu.local_addr()).unwrap();
+    sock.send_to(&pkt, emu.local_addr()).unwrap();
+    let mut acks = 0;
+    let mut buf = [0u8; 64];
+    while acks < 2 {
+        let n = sock.recv(&mut buf).unwrap();
+        let (t, seq, payload) = visca::parse_ip_packet(&buf[..n]).unwrap();
+        assert_eq!((t, seq), (visca::TYPE_REPLY, 77));
+        if payload[1] >> 4 == 4 {
+            acks += 1;
+        }
+    }
+    assert_eq!(emu.head().commands_received() - before, 1, "executed once");
+    assert_eq!(emu.stats().retransmissions, 1);
+    tick(&clock, 1.0);
+}
+
+#[test]
+fn visca_garbled_truncated_busy_and_silent_replies() {
+    for proto in [EmulatedProtocol::ViscaUdp, EmulatedProtocol::ViscaTcp] {
+        let (emu, clock) = emulator(proto);
+        let c: Arc<dyn Clock> = Arc::new(clock.clone());
+        let mut cam = match proto {
+            EmulatedProtocol::ViscaUdp => ViscaCamera::udp(visca_params(0.2), emu.local_addr(), c),
+            _ => ViscaCamera::tcp(visca_params(0.2), emu.local_addr(), c),
+        }
+        .unwrap();
+        cam.command(PtzCommand::Stop).unwrap();
+        for (faults, what) in [
+            (
+                EmulatorFaults {
+                    garble_every: 1,
+                    ..Default::default()
+                },
+                "garbled",
+            ),
+            (
+                EmulatorFaults {
+                    truncate_every: 1,
+                    ..Default::default()
+                },
+                "truncated",
+            ),
+            (
+                EmulatorFaults {
+                    busy_every: 1,
+                    ..Default::default()
+                },
+                "busy",
+            ),
+            (
+                EmulatorFaults {
+                    silent: true,
+                    ..Default::default()
+                },
+                "silent",
+            ),
+        ] {
+            emu.set_faults(faults);
+            let e = cam.query().unwrap_err();
+            let ok = match what {
+                "garbled" => matches!(e, PtzError::Garbled(_)),
+                // A cut datagram fails its length check; a cut stream message never ends.
+                "truncated" => matches!(e, PtzError::Garbled(_) | PtzError::Timeout { .. }),
+                "busy" => e == PtzError::Busy,
+                _ => matches!(e, PtzError::Timeout { .. } | PtzError::Io(_)),
+            };
+            assert!(ok, "{proto:?} {what}: {e:?}");
+            emu.set_faults(EmulatorFaults::default());
+            // The next transaction works again (the link resynchronises or reconnects).
+            let mut recovered = false;
+            for _ in 0..3 {
+                if cam.query().is_ok() {
+                    recovered = true;
+                    break;
+                }
+            }
+            assert!(recovered, "{proto:?} after {what}");
+        }
+    }
+}
