@@ -152,6 +152,12 @@ struct BenchArgs {
     /// Skip the onnxruntime comparison.
     #[arg(long)]
     no_onnxruntime: bool,
+    /// Only measure how long PTZ I/O holds up the frame loop, per protocol.
+    #[arg(long)]
+    ptz_io_only: bool,
+    /// Seconds of frame loop per protocol for the PTZ I/O measurement.
+    #[arg(long, default_value_t = 5.0)]
+    ptz_io_seconds: f64,
     /// Print the figures as one JSON document.
     #[arg(long)]
     json: bool,
@@ -704,6 +710,27 @@ fn synth(a: SynthArgs) -> ExitCode {
 
 fn bench(a: BenchArgs) -> ExitCode {
     use ptzloc::bench::{self, BenchError, BenchOptions};
+    if !(a.ptz_io_seconds > 0.0 && a.ptz_io_seconds <= 600.0) {
+        return fail(EXIT_USAGE, "--ptz-io-seconds: above 0 and at most 600");
+    }
+    eprintln!("bench: PTZ I/O, {} s per protocol", a.ptz_io_seconds);
+    let ptz_io = match ptzloc::bench_ptz::run(a.ptz_io_seconds, 25.0) {
+        Ok(r) => r,
+        Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    if a.ptz_io_only {
+        let text = if a.json {
+            serde_json::to_string_pretty(&serde_json::json!({ "ptz_io": ptz_io }))
+                .unwrap_or_default()
+                + "\n"
+        } else {
+            ptzloc::bench_ptz::to_text(&ptz_io)
+        };
+        if std::io::stdout().lock().write_all(text.as_bytes()).is_err() {
+            return ExitCode::from(EXIT_FAILURE);
+        }
+        return ExitCode::SUCCESS;
+    }
     let models = if a.models.is_empty() {
         let paths = ptzloc::detect::cnn::default_model_paths();
         let Some(fp32) = paths.into_iter().find(|p| p.is_file()) else {
@@ -736,9 +763,11 @@ fn bench(a: BenchArgs) -> ExitCode {
         Err(e) => return fail(EXIT_FAILURE, e),
     };
     let text = if a.json {
-        serde_json::to_string_pretty(&report).unwrap_or_default() + "\n"
+        let mut v = serde_json::to_value(&report).unwrap_or_default();
+        v["ptz_io"] = serde_json::to_value(&ptz_io).unwrap_or_default();
+        serde_json::to_string_pretty(&v).unwrap_or_default() + "\n"
     } else {
-        report.to_text()
+        report.to_text() + "\n" + &ptzloc::bench_ptz::to_text(&ptz_io)
     };
     if std::io::stdout().lock().write_all(text.as_bytes()).is_err() {
         return ExitCode::from(EXIT_FAILURE);

@@ -230,10 +230,10 @@ fn visca_absolute_moves_hold_sockets_until_they_arrive() {
     tick(&clock, 5.0);
     cam.command(abs(0.0)).unwrap();
     cam.command(PtzCommand::Zoom { state: 1 }).unwrap();
-    // Speed 0 is a syntax error, not a stop.
+    // Speed 0 on a moving axis is a syntax error.
     let mut raw = std::net::TcpStream::connect(emu.local_addr()).unwrap();
     use std::io::{Read, Write};
-    raw.write_all(&[0x81, 0x01, 0x06, 0x01, 0x00, 0x00, 0x03, 0x03, 0xFF])
+    raw.write_all(&[0x81, 0x01, 0x06, 0x01, 0x00, 0x05, 0x01, 0x03, 0xFF])
         .unwrap();
     raw.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
     let mut b = [0u8; 4];
@@ -401,5 +401,124 @@ fn visca_garbled_truncated_busy_and_silent_replies() {
             }
             assert!(recovered, "{proto:?} after {what}");
         }
+    }
+}
+
+mod closed_loop {
+    use ptzloc::ptz::emulator::EmulatedProtocol;
+    use ptzloc::sim::report::Report;
+    use ptzloc::sim::runner::{self, SimOptions};
+    use ptzloc::sim::scenario::Scenario;
+
+    fn run(o: &SimOptions) -> (Report, ptzloc::sim::runner::SimRun) {
+        let sc = Scenario::builtin("s-path", 1).unwrap();
+        let r = runner::run(&sc, o, |_, _| {}).unwrap();
+        (Report::from_run(&r), r)
+    }
+
+    fn apf(r: &Report) -> f64 {
+        r.rows
+            .iter()
+            .find(|x| x.name == "APF |φ|·ecc")
+            .and_then(|x| x.err3d_rmse_m)
+            .unwrap()
+    }
+
+    /// Tolerances against the in-process run with the same camera timing (150 frames are a short,
+    /// noisy sample; the README gives the full-path figures): VISCA, detection rate within 0.10
+    /// and APF 3D RMSE at most 1.5× + 0.15 m; Panasonic, which also reads pan/tilt and zoom in
+    /// separate paced transactions and steers with 49 speed codes, within 0.15 and 2× + 0.3 m.
+    #[test]
+    fn the_loop_over_each_protocol_tracks_like_the_in_process_run() {
+        let base = SimOptions {
+            frames: Some(150),
+            ..SimOptions::default()
+        };
+        let (ideal, _) = run(&base);
+        let mut paced = base.clone();
+        paced.ptz.min_interval_s = 0.13;
+        let (paced, _) = run(&paced);
+        for (proto, reference) in [
+            (EmulatedProtocol::ViscaUdp, &ideal),
+            (EmulatedProtocol::ViscaTcp, &ideal),
+            (EmulatedProtocol::Panasonic, &paced),
+        ] {
+            let o = SimOptions {
+                ptz_protocol: Some(proto),
+                ..base.clone()
+            };
+            let (r, _) = run(&o);
+            assert_eq!(r.ptz.protocol, proto.name());
+            assert_eq!(
+                r.ptz.worker.errors, 0,
+                "{proto:?}: {:?}",
+                r.ptz.worker.last_error
+            );
+            assert_eq!(
+                r.ptz.emulator_paced_out,
+                Some(0),
+                "{proto:?} respects pacing"
+            );
+            let (dd, k, ke) = match proto {
+                EmulatedProtocol::Panasonic => (0.15, 2.0, 0.3),
+                _ => (0.10, 1.5, 0.15),
+            };
+            let (d, d0) = (r.detection.rate.unwrap(), reference.detection.rate.unwrap());
+            assert!(d >= d0 - dd, "{proto:?}: detection {d:.3} vs {d0:.3}");
+            let (e, e0) = (apf(&r), apf(reference));
+            assert!(e <= k * e0 + ke, "{proto:?}: RMSE {e:.3} vs {e0:.3}");
+        }
+    }
+
+    /// The camera stops answering for 3 s: the pipeline keeps producing estimates from the last
+    /// known pose, and once the camera is back it tracks again (tolerances in the asserts).
+    #[test]
+    fn a_camera_that_stops_answering_mid_run() {
+        let o = SimOptions {
+            frames: Some(200),
+            ptz_protocol: Some(EmulatedProtocol::ViscaUdp),
+            ptz_outage_s: Some((6.0, 9.0)),
+            ptz_timeout_s: 0.05,
+            ..SimOptions::default()
+        };
+        let (report, run) = run(&o);
+        assert!(report.ptz.worker.errors > 0, "the outage was seen");
+        let apf = 5;
+        let during: Vec<_> = run
+            .frames
+            .iter()
+            .filter(|f| f.processed && (6.5..9.0).contains(&f.t_s))
+            .collect();
+        let with_estimate = during.iter().filter(|f| f.estimates[apf].is_some()).count();
+        assert!(
+            with_estimate * 2 >= during.len(),
+            "{with_estimate} of {} frames in the outage have an estimate",
+            during.len()
+        );
+        let after: Vec<f64> = run
+            .frames
+            .iter()
+            .filter(|f| f.processed && f.t_s >= 12.0)
+            .filter_map(|f| {
+                f.estimates[apf].as_ref().map(|e| {
+                    let d = ptzloc::geometry::sub(e.position_m, f.truth_m);
+                    ptzloc::geometry::norm(d)
+                })
+            })
+            .collect();
+        let n_after = run
+            .frames
+            .iter()
+            .filter(|f| f.processed && f.t_s >= 12.0)
+            .count();
+        assert!(
+            after.len() * 10 >= n_after * 7,
+            "tracking again: {} of {n_after} frames after recovery have an estimate",
+            after.len()
+        );
+        let mut a = after.clone();
+        a.sort_by(f64::total_cmp);
+        let median = a[a.len() / 2];
+        assert!(median < 0.6, "median 3D error after recovery {median:.2} m");
     }
 }

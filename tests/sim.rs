@@ -25,6 +25,7 @@ fn without_timing(mut r: Report) -> Report {
         pipeline_ms_max: 0.0,
         pipeline_fraction_of_period: 0.0,
         render_ms_mean: 0.0,
+        ptz_io_ms_max: 0.0,
     };
     r
 }

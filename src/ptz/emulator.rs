@@ -8,7 +8,7 @@
 //! 401 without the configured basic-auth credentials. VISCA holds one of two sockets for an absolute
 //! move or zoom direct until the head arrives (the completion is sent then, checked every 20 ms of
 //! real time and before every message), answers "buffer full" when both are held, "syntax error"
-//! to malformed or unknown messages and speed 0, "not executable" to positions out of range.
+//! to malformed or unknown messages and to speed 0 on a moving axis, "not executable" to positions out of range.
 //! VISCA over IP checks sequence numbers (ERROR 0F01h for one that goes backwards), answers a
 //! retransmission (same sequence number) again without executing it twice, and honours RESET.
 //! Injected faults: silence (no answers at all; also while the head's own `silent` fault is set),
@@ -594,7 +594,13 @@ impl ViscaCore {
             [0x01, 0x06, 0x01, vv, ww, yy, zz] => {
                 let ps = *vv as u32;
                 let ts = *ww as u32;
-                if ps == 0 || ps > s.pan_speed.max_level || ts == 0 || ts > s.tilt_speed.max_level {
+                // Speed 0 on a moving axis is out of range (01–18h / 01–17h); on an axis told to
+                // stop it is tolerated, as controllers (e.g. the visca-over-ip package) send it.
+                if (ps == 0 && *yy != 0x03)
+                    || ps > s.pan_speed.max_level
+                    || (ts == 0 && *zz != 0x03)
+                    || ts > s.tilt_speed.max_level
+                {
                     return err(0, visca::ERR_SYNTAX);
                 }
                 let pdir = match yy {

@@ -104,11 +104,13 @@ impl ZoomScale {
     }
 }
 
-/// Speed codes: level 1..=`max_level` in either direction maps linearly to up to `max_rate_rad_s`.
+/// Speed codes: level 1..=`max_level` in either direction maps to
+/// `max_rate_rad_s · (level / max_level)^exponent` (1 = linear; cameras are finer at low speed).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SpeedScale {
     pub max_level: u32,
     pub max_rate_rad_s: f64,
+    pub exponent: f64,
 }
 
 impl SpeedScale {
@@ -117,14 +119,25 @@ impl SpeedScale {
         if !rate_rad_s.is_finite() {
             return 0;
         }
-        let l = (rate_rad_s / self.max_rate_rad_s * self.max_level as f64).round();
-        l.clamp(-(self.max_level as f64), self.max_level as f64) as i32
+        let x = (rate_rad_s.abs() / self.max_rate_rad_s).min(1.0);
+        let l = (x.powf(1.0 / self.exponent) * self.max_level as f64).round();
+        (rate_rad_s.signum() * l) as i32
     }
 
     pub fn rate(&self, level: i32) -> f64 {
-        level as f64 / self.max_level as f64 * self.max_rate_rad_s
+        let l = level.clamp(-(self.max_level as i32), self.max_level as i32);
+        let x = l.unsigned_abs() as f64 / self.max_level as f64;
+        (l.signum() as f64) * x.powf(self.exponent) * self.max_rate_rad_s
     }
 }
+
+/// The AW-HE40's speed range, 0.08°/s to 60°/s over codes 1–49 from stop: a power law through
+/// both ends, (1/49)^k = 0.08/60 gives k = ln 750 / ln 49 ≈ 1.70.
+pub const HE40_SPEED: SpeedScale = SpeedScale {
+    max_level: 49,
+    max_rate_rad_s: 60.0 * std::f64::consts::PI / 180.0,
+    exponent: 1.70,
+};
 
 /// Everything a protocol needs to convert between the wire and our units.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -159,14 +172,8 @@ impl ProtocolScale {
                 max_count: 0x8E38,
             },
             zoom: ZoomScale::linear(zoom_states, 0x555, 0xFFF),
-            pan_speed: SpeedScale {
-                max_level: 49,
-                max_rate_rad_s: 60f64.to_radians(),
-            },
-            tilt_speed: SpeedScale {
-                max_level: 49,
-                max_rate_rad_s: 60f64.to_radians(),
-            },
+            pan_speed: HE40_SPEED,
+            tilt_speed: HE40_SPEED,
         }
     }
 
@@ -194,10 +201,12 @@ impl ProtocolScale {
             pan_speed: SpeedScale {
                 max_level: 0x18,
                 max_rate_rad_s: 60f64.to_radians(),
+                exponent: 1.0,
             },
             tilt_speed: SpeedScale {
                 max_level: 0x17,
                 max_rate_rad_s: 60f64.to_radians(),
+                exponent: 1.0,
             },
         }
     }
@@ -245,10 +254,21 @@ mod tests {
         let s = SpeedScale {
             max_level: 49,
             max_rate_rad_s: 1.0,
+            exponent: 1.0,
         };
         assert_eq!(s.level(0.5), 25);
         assert_eq!(s.level(-9.0), -49);
         assert_eq!(s.level(0.004), 0);
         assert!((s.rate(49) - 1.0).abs() < 1e-12);
+        let h = HE40_SPEED;
+        assert!(
+            (h.rate(1).to_degrees() - 0.08).abs() < 0.002,
+            "{}",
+            h.rate(1).to_degrees()
+        );
+        assert!((h.rate(-49).to_degrees() + 60.0).abs() < 1e-9);
+        for l in -49..=49 {
+            assert_eq!(h.level(h.rate(l)), l, "level {l} round trip");
+        }
     }
 }

@@ -380,6 +380,16 @@ impl ThreadedWorker {
             .pose_at(t)
     }
 
+    /// Time of the newest position reply.
+    pub fn latest_reply_t(&self) -> Option<f64> {
+        self.shared
+            .state
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .history()
+            .latest_t()
+    }
+
     pub fn stats(&self) -> WorkerStats {
         self.shared
             .state

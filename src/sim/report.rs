@@ -50,6 +50,8 @@ pub struct TimingReport {
     /// Mean pipeline time as a fraction of the frame period.
     pub pipeline_fraction_of_period: f64,
     pub render_ms_mean: f64,
+    /// Worst wall-clock time of the PTZ transactions between two frames.
+    pub ptz_io_ms_max: f64,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -239,6 +241,7 @@ impl Report {
                 pipeline_ms_max: pipe.last().copied().unwrap_or(0.0),
                 pipeline_fraction_of_period: pipe_mean / 1e3 * o.fps,
                 render_ms_mean: mean(&render),
+                ptz_io_ms_max: run.ptz_io_wall_max_s * 1e3,
             },
             ptz: run.ptz.clone(),
         }

@@ -177,6 +177,9 @@ pub struct SimRun {
     pub frames: Vec<FrameRecord>,
     pub saved_frames: Vec<(u64, RgbImage)>,
     pub ptz: PtzRunStats,
+    /// Wall-clock time of the PTZ transactions between two frames, worst case (synchronous in the
+    /// simulator; the appliance runs them on the worker thread, see `ptzloc bench --ptz-io-only`).
+    pub ptz_io_wall_max_s: f64,
 }
 
 /// What the PTZ link did during a run.
@@ -187,9 +190,6 @@ pub struct PtzRunStats {
     /// Requests and faults seen by the emulator (absent in-process).
     pub emulator_requests: Option<u64>,
     pub emulator_paced_out: Option<u64>,
-    /// Wall-clock time of the PTZ transactions between two frames (synchronous in the simulator),
-    /// worst case; the appliance runs them on the worker thread instead (see `ptzloc bench`).
-    pub io_wall_ms_max: f64,
 }
 
 fn make_detector(choice: DetectorChoice, o: &SimOptions) -> Result<Box<dyn Detector>, SimError> {
@@ -480,7 +480,6 @@ pub fn run(
         worker: worker.state.stats.clone(),
         emulator_requests: emulator.as_ref().map(|e| e.stats().requests),
         emulator_paced_out: emulator.as_ref().map(|e| e.stats().paced_out),
-        io_wall_ms_max: io_wall_max * 1e3,
     };
     drop(emulator);
     let mut names: Vec<String> = rows.iter().map(|r| r.0.to_string()).collect();
@@ -493,5 +492,6 @@ pub fn run(
         frames,
         saved_frames: saved,
         ptz,
+        ptz_io_wall_max_s: io_wall_max,
     })
 }
