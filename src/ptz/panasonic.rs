@@ -198,8 +198,6 @@ pub struct PanasonicCamera {
     last_zoom: Option<f64>,
     last_zoom_t: f64,
     zoom_moving_until: f64,
-    /// The zoom position last commanded with `#AXZ` (reads stop once the camera reports it).
-    zoom_target: Option<u32>,
     read_zoom_next: bool,
 }
 
@@ -234,7 +232,6 @@ impl PanasonicCamera {
             last_zoom: None,
             last_zoom_t: f64::NEG_INFINITY,
             zoom_moving_until: f64::NEG_INFINITY,
-            zoom_target: None,
             read_zoom_next: false,
             p,
         })
@@ -301,12 +298,7 @@ impl PanasonicCamera {
 
     fn read_zoom(&mut self) -> Result<f64, PtzError> {
         let r = self.transact("#GZ")?;
-        let pos = parse_zoom(&r)?;
-        if self.zoom_target == Some(pos) {
-            // Arrived at the commanded position: no need to keep reading the zoom.
-            self.zoom_moving_until = f64::NEG_INFINITY;
-        }
-        Ok(self.p.scale.zoom.state_of(pos))
+        Ok(self.p.scale.zoom.state_of(parse_zoom(&r)?))
     }
 }
 
@@ -329,11 +321,6 @@ impl PtzCamera for PanasonicCamera {
         ) {
             // A zoom move of the whole range takes a few seconds.
             self.zoom_moving_until = self.clock.now() + 5.0;
-            self.zoom_target = match cmd {
-                PtzCommand::Zoom { state } => Some(self.p.scale.zoom.position_of(state as f64)),
-                PtzCommand::ZoomTo { zoom_pos } => Some(self.p.scale.zoom.position_of(zoom_pos)),
-                _ => None,
-            };
         }
         self.last_sent = Some(text);
         Ok(())

@@ -76,6 +76,8 @@ pub struct WorkerState {
     commands_since_query: u32,
     /// Commands allowed between two queries when both are waiting.
     pub commands_per_query: u32,
+    /// The last command taken was pan/tilt (so a waiting zoom goes next).
+    last_was_motion: bool,
     next_poll: f64,
     backoff_until: f64,
     history: PoseHistory,
@@ -109,6 +111,7 @@ impl WorkerState {
             last_tx: f64::NEG_INFINITY,
             commands_since_query: 0,
             commands_per_query: 1,
+            last_was_motion: false,
             next_poll: f64::NEG_INFINITY,
             backoff_until: f64::NEG_INFINITY,
             stats: WorkerStats::default(),
@@ -160,10 +163,17 @@ impl WorkerState {
         {
             return Some(Job::Query);
         }
-        if let Some(c) = self.motion.take() {
-            return Some(Job::Command(c));
+        // Pan/tilt and zoom take turns: a rate arrives every frame, and on a paced protocol it
+        // would otherwise hold the zoom back until the controller's zoom steps had piled up.
+        let zoom_turn = self.zoom.is_some() && (self.last_was_motion || self.motion.is_none());
+        if !zoom_turn {
+            if let Some(c) = self.motion.take() {
+                self.last_was_motion = true;
+                return Some(Job::Command(c));
+            }
         }
         if let Some(c) = self.zoom.take() {
+            self.last_was_motion = false;
             return Some(Job::Command(c));
         }
         query_due.then_some(Job::Query)
@@ -456,6 +466,32 @@ mod tests {
             s.take_job(0.26, 0.13),
             Some(Job::Command(PtzCommand::Zoom { state: 2 }))
         );
+    }
+
+    #[test]
+    fn a_rate_every_frame_does_not_starve_the_zoom() {
+        let mut s = WorkerState::new(WorkerParams::default());
+        let rate = PtzCommand::PanTiltRate {
+            pan_rad_s: 0.1,
+            tilt_rad_s: 0.0,
+        };
+        let mut zooms = 0;
+        let mut t = 0.0;
+        for k in 0..40 {
+            s.submit(rate);
+            if k == 3 {
+                s.submit(PtzCommand::Zoom { state: 1 });
+            }
+            while let Some(job) = s.take_job(t, 0.13) {
+                if matches!(job, Job::Command(PtzCommand::Zoom { .. })) {
+                    zooms += 1;
+                    assert!(t < 0.3 + 0.08 * 3.0, "zoom waited until {t}");
+                }
+                s.finish(job, Some(Ok(None)), t);
+            }
+            t += 0.08;
+        }
+        assert_eq!(zooms, 1);
     }
 
     #[test]
