@@ -185,10 +185,13 @@ impl Default for ZoomTable {
 
 /// Interpolates the pose at time `t` from timestamped reports (sorted by time). Outside the span
 /// the nearest report holds; zoom takes the state of the report at or before `t`.
-pub fn interpolate_pose(reports: &[PtzReport], t: f64) -> Option<crate::types::PtzPose> {
+pub fn interpolate_pose(
+    reports: &std::collections::VecDeque<PtzReport>,
+    t: f64,
+) -> Option<crate::types::PtzPose> {
     use crate::types::PtzPose;
-    let first = reports.first()?;
-    let last = reports.last()?;
+    let first = reports.front()?;
+    let last = reports.back()?;
     let pose = |r: &PtzReport| PtzPose {
         pan_rad: r.pan_rad,
         tilt_rad: r.tilt_rad,
@@ -280,13 +283,7 @@ impl PoseHistory {
     }
 
     fn zoom_at(&self, t: f64) -> Option<crate::types::PtzPose> {
-        let (a, b) = self.zoom.as_slices();
-        if b.is_empty() {
-            interpolate_pose(a, t)
-        } else {
-            let v: Vec<PtzReport> = self.zoom.iter().copied().collect();
-            interpolate_pose(&v, t)
-        }
+        interpolate_pose(&self.zoom, t)
     }
 
     fn pan_tilt_at(&self, t: f64) -> Option<crate::types::PtzPose> {
@@ -308,13 +305,7 @@ impl PoseHistory {
                 });
             }
         }
-        let (a, b) = q.as_slices();
-        if b.is_empty() {
-            interpolate_pose(a, t)
-        } else {
-            let v: Vec<PtzReport> = q.iter().copied().collect();
-            interpolate_pose(&v, t)
-        }
+        interpolate_pose(q, t)
     }
 }
 

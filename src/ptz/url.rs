@@ -184,6 +184,18 @@ impl OpenOptions {
     }
 }
 
+impl OpenOptions {
+    /// Applies the timeout and position age given here over a protocol's own settings.
+    fn override_into(&self, timeout_s: &mut f64, position_age_s: &mut f64) {
+        if let Some(t) = self.timeout_s {
+            *timeout_s = t;
+        }
+        if let Some(a) = self.position_age_s {
+            *position_age_s = a;
+        }
+    }
+}
+
 /// Opens the camera a URL names.
 pub fn open(
     url: &CameraUrl,
@@ -196,12 +208,7 @@ pub fn open(
             .clone()
             .unwrap_or_else(|| ViscaParams::new(o.zoom_states));
         p.address = address;
-        if let Some(t) = o.timeout_s {
-            p.timeout_s = t;
-        }
-        if let Some(a) = o.position_age_s {
-            p.position_age_s = a;
-        }
+        o.override_into(&mut p.timeout_s, &mut p.position_age_s);
         p
     };
     Ok(match url {
@@ -212,12 +219,7 @@ pub fn open(
                 .unwrap_or_else(|| PanasonicParams::new("", o.zoom_states));
             p.address = format!("{host}:{port}");
             p.auth = auth.clone();
-            if let Some(t) = o.timeout_s {
-                p.timeout_s = t;
-            }
-            if let Some(a) = o.position_age_s {
-                p.position_age_s = a;
-            }
+            o.override_into(&mut p.timeout_s, &mut p.position_age_s);
             Box::new(PanasonicCamera::new(p, clock)?)
         }
         CameraUrl::ViscaUdp {

@@ -72,10 +72,8 @@ pub struct WorkerState {
     motion: Option<PtzCommand>,
     zoom: Option<PtzCommand>,
     last_tx: f64,
-    /// Commands sent since the last query.
-    commands_since_query: u32,
-    /// Commands allowed between two queries when both are waiting.
-    pub commands_per_query: u32,
+    /// The last transaction was a command (a due query goes next).
+    last_was_command: bool,
     /// The last command taken was pan/tilt (so a waiting zoom goes next).
     last_was_motion: bool,
     next_poll: f64,
@@ -109,8 +107,7 @@ impl WorkerState {
             motion: None,
             zoom: None,
             last_tx: f64::NEG_INFINITY,
-            commands_since_query: 0,
-            commands_per_query: 1,
+            last_was_command: false,
             last_was_motion: false,
             next_poll: f64::NEG_INFINITY,
             backoff_until: f64::NEG_INFINITY,
@@ -118,16 +115,19 @@ impl WorkerState {
         }
     }
 
-    pub fn submit(&mut self, cmd: PtzCommand) {
-        let slot = if is_zoom(&cmd) {
+    /// The slot a command waits in: zoom commands in one, pan/tilt commands in the other.
+    fn slot_for(&mut self, cmd: &PtzCommand) -> &mut Option<PtzCommand> {
+        if is_zoom(cmd) {
             &mut self.zoom
         } else {
             &mut self.motion
-        };
-        if slot.is_some() {
+        }
+    }
+
+    pub fn submit(&mut self, cmd: PtzCommand) {
+        if self.slot_for(&cmd).replace(cmd).is_some() {
             self.stats.commands_coalesced += 1;
         }
-        *slot = Some(cmd);
     }
 
     pub fn has_pending_commands(&self) -> bool {
@@ -157,10 +157,7 @@ impl WorkerState {
         if matches!(self.motion, Some(PtzCommand::Stop)) {
             return self.motion.take().map(Job::Command);
         }
-        if query_due
-            && (self.commands_since_query >= self.commands_per_query
-                || !self.has_pending_commands())
-        {
+        if query_due && (self.last_was_command || !self.has_pending_commands()) {
             return Some(Job::Query);
         }
         // Pan/tilt and zoom take turns: a rate arrives every frame, and on a paced protocol it
@@ -191,10 +188,7 @@ impl WorkerState {
             return;
         };
         self.last_tx = now;
-        match job {
-            Job::Command(_) => self.commands_since_query += 1,
-            Job::Query => self.commands_since_query = 0,
-        }
+        self.last_was_command = matches!(job, Job::Command(_));
         if job == Job::Query {
             self.next_poll = if self.next_poll + self.p.poll_interval_s < now {
                 now + self.p.poll_interval_s
@@ -225,11 +219,7 @@ impl WorkerState {
                 if let Job::Command(c) = job {
                     let retry = !matches!(c, PtzCommand::PanTiltRate { .. });
                     if retry && e.is_transient() {
-                        let slot = if is_zoom(&c) {
-                            &mut self.zoom
-                        } else {
-                            &mut self.motion
-                        };
+                        let slot = self.slot_for(&c);
                         if slot.is_none() {
                             *slot = Some(c);
                         }
