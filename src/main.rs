@@ -48,6 +48,35 @@ enum Command {
     EmulateCamera(EmulateArgs),
     /// The installer's tool for a real camera: query its position, move it, zoom, stop.
     Ptz(PtzArgs),
+    /// The appliance service: capture → detect → control → estimate → outputs, with systemd
+    /// notifications and watchdog; stops cleanly on SIGTERM/SIGINT.
+    Run(RunArgs),
+    /// Validate a configuration file and print what it resolves to (units in SI, paths absolute).
+    CheckConfig(CheckConfigArgs),
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// The configuration file. Without it: $PTZLOC_CONFIG, then /boot/firmware/ptzloc.toml, then
+    /// /etc/ptzloc/ptzloc.toml; none found exits 78 (never the simulator by default).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Also write every processed frame (JPEG) and frames.jsonl (time, pose) to DIR; replay it
+    /// with [source] kind = "files".
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
+    /// Print the commented default configuration and exit.
+    #[arg(long)]
+    print_default_config: bool,
+}
+
+#[derive(clap::Args)]
+struct CheckConfigArgs {
+    /// The configuration file to check.
+    file: PathBuf,
+    /// Print the resolved configuration as JSON instead of TOML-like text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -339,6 +368,7 @@ fn parse_outage(s: &str) -> Result<(f64, f64), String> {
 }
 
 fn main() -> ExitCode {
+    let started = std::time::Instant::now();
     let cli = Cli::parse();
     match cli.command {
         Command::Sim(a) => sim(a),
@@ -347,7 +377,76 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench(a),
         Command::EmulateCamera(a) => emulate_camera(a),
         Command::Ptz(a) => ptz_tool(a),
+        Command::Run(a) => run_service(a, started),
+        Command::CheckConfig(a) => check_config(a),
     }
+}
+
+fn run_service(a: RunArgs, started: std::time::Instant) -> ExitCode {
+    use ptzloc::service::{self, log, ServiceError};
+    if a.print_default_config {
+        print!("{}", ptzloc::config::DEFAULT_CONFIG);
+        return ExitCode::SUCCESS;
+    }
+    let config_err = |e: &dyn std::fmt::Display| {
+        log::log(log::Level::Error, &format!("configuration: {e}"));
+        ExitCode::from(EXIT_CONFIG)
+    };
+    let path = match ptzloc::config::find(a.config.as_deref()) {
+        Ok(p) => p,
+        Err(e) => return config_err(&e),
+    };
+    let cfg = match ptzloc::config::load(&path) {
+        Ok(c) => c,
+        Err(e) => return config_err(&e),
+    };
+    log::log(
+        log::Level::Info,
+        &format!("configuration {}", path.display()),
+    );
+    let opts = service::RunOptions {
+        record: a.record,
+        process_start: Some(started),
+    };
+    match service::run(cfg, opts) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(ServiceError::Config(e)) => config_err(&e),
+        Err(e @ ServiceError::Start(_)) => {
+            log::log(log::Level::Error, &e.to_string());
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+}
+
+fn check_config(a: CheckConfigArgs) -> ExitCode {
+    let cfg = match ptzloc::config::load(&a.file) {
+        Ok(c) => c,
+        Err(e) => return fail(EXIT_CONFIG, e),
+    };
+    let text = if a.json {
+        serde_json::to_string_pretty(&cfg).unwrap_or_default()
+    } else {
+        // TOML has no null: unset options are left out.
+        fn strip(v: serde_json::Value) -> serde_json::Value {
+            use serde_json::Value;
+            match v {
+                Value::Object(m) => Value::Object(
+                    m.into_iter()
+                        .filter(|(_, v)| !v.is_null())
+                        .map(|(k, v)| (k, strip(v)))
+                        .collect(),
+                ),
+                Value::Array(a) => Value::Array(a.into_iter().map(strip).collect()),
+                other => other,
+            }
+        }
+        match toml::to_string(&strip(serde_json::to_value(&cfg).unwrap_or_default())) {
+            Ok(t) => t,
+            Err(e) => return fail(EXIT_FAILURE, e),
+        }
+    };
+    println!("# {}: valid\n{text}", a.file.display());
+    ExitCode::SUCCESS
 }
 
 fn emulate_camera(a: EmulateArgs) -> ExitCode {

@@ -180,6 +180,10 @@ impl FrameSource for FilesSource {
         }))
     }
 
+    fn pose(&self) -> Option<PtzPose> {
+        self.last_pose
+    }
+
     fn status(&self) -> String {
         format!(
             "replaying {}: frame {} of {}",

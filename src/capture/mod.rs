@@ -34,4 +34,8 @@ pub trait FrameSource: Send {
     fn next_frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CaptureError>;
     /// One line for logs and `STATUS=`: what is open and how it is doing.
     fn status(&self) -> String;
+    /// The PTZ pose recorded with the frame last returned (replays); live sources have none.
+    fn pose(&self) -> Option<crate::types::PtzPose> {
+        None
+    }
 }

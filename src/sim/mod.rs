@@ -1,5 +1,6 @@
 //! The simulator: the product's digital twin (DESIGN.md "The simulator").
 
+pub mod live;
 pub mod out;
 pub mod plot;
 pub mod render;

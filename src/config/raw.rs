@@ -1,0 +1,739 @@
+//! The first stage: the file's sections as written. Unknown keys are refused by serde; values are
+//! not yet checked (that is [`RawConfig::validate`]).
+
+use super::*;
+use crate::detect::cnn::CnnParams;
+use serde::Deserialize;
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawConfig {
+    #[serde(default)]
+    pub source: RawSource,
+    #[serde(default)]
+    pub camera: RawCamera,
+    #[serde(default)]
+    pub marker: RawMarker,
+    #[serde(default)]
+    pub zoom: RawZoom,
+    #[serde(default)]
+    pub detect: RawDetect,
+    #[serde(default)]
+    pub controller: ControllerParams,
+    #[serde(default)]
+    pub filter: RawFilter,
+    #[serde(default)]
+    pub site: RawSite,
+    #[serde(default)]
+    pub output: RawOutput,
+    pub status: Option<RawStatus>,
+    #[serde(default)]
+    pub service: RawService,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSource {
+    pub kind: Option<String>,
+    pub scenario: Option<String>,
+    pub seed: Option<u64>,
+    pub fps: Option<f64>,
+    pub width: Option<u32>,
+    pub height: Option<u32>,
+    pub repeat: Option<bool>,
+    pub path: Option<PathBuf>,
+    pub device: Option<PathBuf>,
+    pub format: Option<String>,
+    #[serde(default)]
+    pub faults: Option<RawFaults>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFaults {
+    pub source_stall_s: Option<[f64; 2]>,
+    pub camera_silent_s: Option<[f64; 2]>,
+    #[serde(default)]
+    pub corrupt_frames: Vec<u64>,
+    pub hang_stage: Option<String>,
+    pub hang_s: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCamera {
+    pub url: Option<String>,
+    pub timeout_s: Option<f64>,
+    pub poll_interval_s: Option<f64>,
+    pub position_age_s: Option<f64>,
+    pub stop_at_start: Option<bool>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMarker {
+    pub diameter_m: Option<f64>,
+    pub colour: Option<LedColour>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawZoom {
+    pub hfov_deg: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDetect {
+    pub detector: Option<String>,
+    #[serde(default)]
+    pub traditional: TraditionalParams,
+    #[serde(default)]
+    pub cnn: CnnParams,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawFilter {
+    pub kind: Option<String>,
+    pub lambda_m_per_rad: Option<f64>,
+    pub sigma_min_m: Option<f64>,
+    pub particles: Option<usize>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSite {
+    pub frame: Option<String>,
+    pub heading_deg: Option<f64>,
+    pub camera_ned_m: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawOutput {
+    #[serde(default)]
+    pub log: RawLog,
+    pub udp: Option<RawUdp>,
+    pub mavlink: Option<RawMavlink>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawLog {
+    pub enabled: Option<bool>,
+    pub dir: Option<PathBuf>,
+    pub max_bytes: Option<u64>,
+    pub keep: Option<usize>,
+    pub flush_interval_s: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawUdp {
+    pub target: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMavlink {
+    pub url: Option<String>,
+    pub system_id: Option<u8>,
+    pub component_id: Option<u8>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawStatus {
+    pub listen: Option<String>,
+    pub jpeg_quality: Option<u8>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawService {
+    pub stall_timeout_s: Option<f64>,
+    pub state_dir: Option<PathBuf>,
+}
+
+/// Checks a number against a range; `allowed` says it in words.
+fn range(
+    section: &str,
+    key: &str,
+    v: f64,
+    ok: impl Fn(f64) -> bool,
+    allowed: &str,
+) -> Result<f64, Invalid> {
+    if v.is_finite() && ok(v) {
+        Ok(v)
+    } else {
+        Err(Invalid::new(section, key, v, allowed))
+    }
+}
+
+fn resolve(base: &Path, p: PathBuf) -> PathBuf {
+    if p.is_relative() {
+        base.join(p)
+    } else {
+        p
+    }
+}
+
+fn addr(section: &str, key: &str, s: &str) -> Result<SocketAddr, Invalid> {
+    use std::net::ToSocketAddrs;
+    s.to_socket_addrs()
+        .ok()
+        .and_then(|mut a| a.next())
+        .ok_or_else(|| Invalid::new(section, key, s, "HOST:PORT, for example 192.168.1.10:14550"))
+}
+
+/// The state folder when the file names none: systemd's `$STATE_DIRECTORY`, else /var/lib/ptzloc.
+fn default_state_dir() -> PathBuf {
+    std::env::var_os("STATE_DIRECTORY")
+        .filter(|s| !s.is_empty())
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/var/lib/ptzloc"))
+}
+
+const SOURCE_KINDS: &str = "sim, files or v4l2";
+
+impl RawSource {
+    fn validate(self, base: &Path) -> Result<SourceConfig, Invalid> {
+        let s = "source";
+        let kind = self.kind.clone().unwrap_or_else(|| "v4l2".into());
+        // Keys that only one kind reads are refused for the others, so a typo'd kind is caught.
+        let owners: [(&str, bool, &str); 6] = [
+            ("scenario", self.scenario.is_some(), "sim"),
+            ("seed", self.seed.is_some(), "sim"),
+            ("faults", self.faults.is_some(), "sim"),
+            ("path", self.path.is_some(), "files"),
+            ("device", self.device.is_some(), "v4l2"),
+            ("format", self.format.is_some(), "v4l2"),
+        ];
+        if matches!(kind.as_str(), "sim" | "files" | "v4l2") {
+            for (key, present, owner) in owners {
+                if present && owner != kind {
+                    return Err(Invalid::new(
+                        s,
+                        key,
+                        format!("(given with kind = \"{kind}\")"),
+                        format!("only read when kind = \"{owner}\""),
+                    ));
+                }
+            }
+            if self.repeat.is_some() && kind == "v4l2" {
+                return Err(Invalid::new(
+                    s,
+                    "repeat",
+                    "(given with kind = \"v4l2\")",
+                    "only read when kind = \"sim\" or \"files\"",
+                ));
+            }
+        }
+        let fps = |default: f64| {
+            range(
+                s,
+                "fps",
+                self.fps.unwrap_or(default),
+                |v| v > 0.0 && v <= 120.0,
+                "above 0 and at most 120 frames per second",
+            )
+        };
+        let size = |key: &str, v: Option<u32>, default: u32| {
+            let v = v.unwrap_or(default);
+            if (64..=8192).contains(&v) {
+                Ok(v)
+            } else {
+                Err(Invalid::new(s, key, v, "64 to 8192 pixels"))
+            }
+        };
+        match kind.as_str() {
+            "sim" => {
+                let scenario = self.scenario.unwrap_or_else(|| "s-path".into());
+                let known = crate::sim::scenario::SCENARIOS;
+                if !known.contains(&scenario.as_str()) {
+                    return Err(Invalid::new(s, "scenario", &scenario, known.join(", ")));
+                }
+                let faults = match self.faults {
+                    None => SimFaults::default(),
+                    Some(f) => f.validate()?,
+                };
+                Ok(SourceConfig::Sim {
+                    scenario,
+                    seed: self.seed.unwrap_or(1),
+                    fps: fps(12.5)?,
+                    width: size("width", self.width, 1920)?,
+                    height: size("height", self.height, 1080)?,
+                    repeat: self.repeat.unwrap_or(true),
+                    faults,
+                })
+            }
+            "files" => {
+                let path = self
+                    .path
+                    .ok_or_else(|| Invalid::new(s, "path", "(missing)", "the recorded folder"))?;
+                if self.width.is_some() || self.height.is_some() {
+                    return Err(Invalid::new(
+                        s,
+                        if self.width.is_some() {
+                            "width"
+                        } else {
+                            "height"
+                        },
+                        "(given with kind = \"files\")",
+                        "the recording's images give the size",
+                    ));
+                }
+                Ok(SourceConfig::Files {
+                    path: resolve(base, path),
+                    fps: fps(12.5)?,
+                    repeat: self.repeat.unwrap_or(false),
+                })
+            }
+            "v4l2" => {
+                if let Some(f) = &self.format {
+                    if crate::capture::convert::PixelFormat::parse(f).is_none() {
+                        return Err(Invalid::new(
+                            s,
+                            "format",
+                            f,
+                            "YUYV, UYVY, NV12, RGB3 or MJPG",
+                        ));
+                    }
+                }
+                let fps = fps(30.0)?;
+                Ok(SourceConfig::V4l2 {
+                    device: self.device.unwrap_or_else(|| PathBuf::from("/dev/video0")),
+                    width: size("width", self.width, 1920)?,
+                    height: size("height", self.height, 1080)?,
+                    fps: fps.round().max(1.0) as u32,
+                    format: self.format,
+                })
+            }
+            other => Err(Invalid::new(s, "kind", other, SOURCE_KINDS)),
+        }
+    }
+}
+
+impl RawFaults {
+    fn validate(self) -> Result<SimFaults, Invalid> {
+        let s = "source.faults";
+        let window = |key: &str, w: Option<[f64; 2]>| -> Result<Option<(f64, f64)>, Invalid> {
+            match w {
+                None => Ok(None),
+                Some([a, d]) if a.is_finite() && d.is_finite() && a >= 0.0 && d > 0.0 => {
+                    Ok(Some((a, d)))
+                }
+                Some([a, d]) => Err(Invalid::new(
+                    s,
+                    key,
+                    format!("[{a}, {d}]"),
+                    "[start_s, duration_s] with start at least 0 and duration above 0",
+                )),
+            }
+        };
+        let hang = match (self.hang_stage, window("hang_s", self.hang_s)?) {
+            (None, None) => None,
+            (Some(stage), Some((a, d))) => {
+                if !crate::service::STAGES.contains(&stage.as_str()) {
+                    return Err(Invalid::new(
+                        s,
+                        "hang_stage",
+                        &stage,
+                        crate::service::STAGES.join(", "),
+                    ));
+                }
+                Some((stage, a, d))
+            }
+            (Some(_), None) => {
+                return Err(Invalid::new(
+                    s,
+                    "hang_s",
+                    "(missing)",
+                    "[start_s, duration_s] with hang_stage",
+                ))
+            }
+            (None, Some(_)) => {
+                return Err(Invalid::new(
+                    s,
+                    "hang_stage",
+                    "(missing)",
+                    crate::service::STAGES.join(", "),
+                ))
+            }
+        };
+        Ok(SimFaults {
+            source_stall_s: window("source_stall_s", self.source_stall_s)?,
+            camera_silent_s: window("camera_silent_s", self.camera_silent_s)?,
+            corrupt_frames: self.corrupt_frames,
+            hang,
+        })
+    }
+}
+
+impl RawConfig {
+    /// The second stage: every value checked and typed.
+    pub fn validate(self, base: &Path) -> Result<Config, Invalid> {
+        let source = self.source.validate(base)?;
+
+        let c = self.camera;
+        let url = c.url.unwrap_or_else(|| match source {
+            SourceConfig::Sim { .. } => "sim".into(),
+            _ => "panasonic://192.168.0.10".into(),
+        });
+        let simulated = url == "sim" || url.starts_with("emulated:");
+        if simulated && !matches!(source, SourceConfig::Sim { .. }) {
+            return Err(Invalid::new(
+                "camera",
+                "url",
+                &url,
+                "a camera URL (panasonic://, visca-udp://, visca-tcp://, visca-serial://); \
+                 \"sim\" and \"emulated:…\" need [source] kind = \"sim\"",
+            ));
+        }
+        if let Some(p) = url.strip_prefix("emulated:") {
+            if !["panasonic", "visca-udp", "visca-tcp"].contains(&p) {
+                return Err(Invalid::new(
+                    "camera",
+                    "url",
+                    &url,
+                    "emulated:panasonic, emulated:visca-udp or emulated:visca-tcp",
+                ));
+            }
+        } else if !simulated {
+            crate::ptz::url::CameraUrl::parse(&url)
+                .map_err(|e| Invalid::new("camera", "url", &url, e.to_string()))?;
+        }
+        let camera = CameraConfig {
+            url,
+            timeout_s: range(
+                "camera",
+                "timeout_s",
+                c.timeout_s.unwrap_or(0.25),
+                |v| (0.01..=10.0).contains(&v),
+                "0.01 to 10 s",
+            )?,
+            poll_interval_s: range(
+                "camera",
+                "poll_interval_s",
+                c.poll_interval_s.unwrap_or(0.04),
+                |v| (0.0..=2.0).contains(&v),
+                "0 to 2 s",
+            )?,
+            position_age_s: range(
+                "camera",
+                "position_age_s",
+                c.position_age_s.unwrap_or(0.04),
+                |v| (0.0..=1.0).contains(&v),
+                "0 to 1 s",
+            )?,
+            stop_at_start: c.stop_at_start.unwrap_or(true),
+        };
+
+        let marker_diameter_m = range(
+            "marker",
+            "diameter_m",
+            self.marker.diameter_m.unwrap_or(0.30),
+            |v| v > 0.01 && v <= 10.0,
+            "above 0.01 and at most 10 m",
+        )?;
+
+        let zoom = match self.zoom.hfov_deg {
+            None => ZoomTable::paper(),
+            Some(h) => {
+                let shown = format!("{h:?}");
+                let ok_each = h.iter().all(|d| d.is_finite() && *d > 0.5 && *d < 170.0);
+                let narrowing = h.windows(2).all(|w| w[1] < w[0]);
+                if h.is_empty() || h.len() > 64 || !ok_each || !narrowing {
+                    return Err(Invalid::new(
+                        "zoom",
+                        "hfov_deg",
+                        shown,
+                        "1 to 64 angles between 0.5 and 170°, each state narrower than the one before",
+                    ));
+                }
+                ZoomTable {
+                    hfov_rad: h.iter().map(|d| d.to_radians()).collect(),
+                }
+            }
+        };
+
+        let d = self.detect;
+        let detector = match d.detector.as_deref().unwrap_or("traditional") {
+            "traditional" => DetectorKind::Traditional,
+            "cnn" => DetectorKind::Cnn,
+            other => {
+                return Err(Invalid::new(
+                    "detect",
+                    "detector",
+                    other,
+                    "traditional or cnn",
+                ))
+            }
+        };
+        d.traditional
+            .validate()
+            .map_err(|e| detect_invalid("detect.traditional", e))?;
+        let mut cnn = d.cnn;
+        // One colour for both detectors: `[marker] colour`, or the older `[detect.cnn] led_colour`.
+        let led_colour = self.marker.colour.unwrap_or(cnn.led_colour);
+        if !(0.0..1.0).contains(&cnn.presence_threshold) {
+            return Err(Invalid::new(
+                "detect.cnn",
+                "presence_threshold",
+                cnn.presence_threshold,
+                "at least 0 and below 1",
+            ));
+        }
+        cnn.model = cnn.model.map(|m| resolve(base, m));
+        // The marker's colour is one setting for both detectors.
+        cnn.led_colour = led_colour;
+        let detect = DetectConfig {
+            detector,
+            traditional: d.traditional,
+            cnn,
+        };
+
+        self.controller.validate().map_err(|e| match e {
+            crate::control::ControlError::OutOfRange {
+                name,
+                value,
+                allowed,
+            } => Invalid::new("controller", name, value, allowed),
+        })?;
+
+        let f = self.filter;
+        let kind = match f.kind.as_deref().unwrap_or("apf") {
+            "apf" => RangeFilter::ApfEccentric,
+            "apf-paper" => RangeFilter::Apf,
+            "pf" => RangeFilter::ParticleFixed(f.sigma_min_m.unwrap_or(0.5)),
+            "butterworth" => RangeFilter::Butterworth,
+            "none" => RangeFilter::None,
+            other => {
+                return Err(Invalid::new(
+                    "filter",
+                    "kind",
+                    other,
+                    "apf, apf-paper, pf, butterworth or none",
+                ))
+            }
+        };
+        let filter = FilterConfig {
+            kind,
+            lambda_m_per_rad: range(
+                "filter",
+                "lambda_m_per_rad",
+                f.lambda_m_per_rad.unwrap_or(15.0),
+                |v| (0.0..=1000.0).contains(&v),
+                "0 to 1000 m/rad",
+            )?,
+            sigma_min_m: range(
+                "filter",
+                "sigma_min_m",
+                f.sigma_min_m.unwrap_or(0.5),
+                |v| v > 0.0 && v <= 100.0,
+                "above 0 and at most 100 m",
+            )?,
+            particles: {
+                let n = f.particles.unwrap_or(2000);
+                if !(10..=100_000).contains(&n) {
+                    return Err(Invalid::new("filter", "particles", n, "10 to 100000"));
+                }
+                n
+            },
+        };
+
+        let st = self.site;
+        let frame = match st.frame.as_deref().unwrap_or("local_ned") {
+            "local_ned" => LocalFrame::LocalNed,
+            "local_frd" => LocalFrame::LocalFrd,
+            other => {
+                return Err(Invalid::new(
+                    "site",
+                    "frame",
+                    other,
+                    "local_ned or local_frd",
+                ))
+            }
+        };
+        let heading = range(
+            "site",
+            "heading_deg",
+            st.heading_deg.unwrap_or(0.0),
+            |v| (-360.0..=360.0).contains(&v),
+            "-360 to 360°",
+        )?;
+        let cam = st.camera_ned_m.unwrap_or([0.0; 3]);
+        if cam.iter().any(|v| !v.is_finite() || v.abs() > 1e6) {
+            return Err(Invalid::new(
+                "site",
+                "camera_ned_m",
+                format!("{cam:?}"),
+                "three finite numbers in metres",
+            ));
+        }
+        let site = SiteConfig {
+            frame,
+            heading_rad: heading.to_radians(),
+            camera_ned_m: cam,
+        };
+
+        let sv = self.service;
+        let state_dir = sv
+            .state_dir
+            .map(|p| resolve(base, p))
+            .unwrap_or_else(default_state_dir);
+        let service = ServiceConfig {
+            stall_timeout_s: range(
+                "service",
+                "stall_timeout_s",
+                sv.stall_timeout_s.unwrap_or(5.0),
+                |v| (0.2..=600.0).contains(&v),
+                "0.2 to 600 s",
+            )?,
+            state_dir: state_dir.clone(),
+        };
+
+        let o = self.output;
+        let log = if o.log.enabled.unwrap_or(true) {
+            let l = o.log;
+            Some(LogConfig {
+                dir: l.dir.map(|p| resolve(base, p)).unwrap_or(state_dir),
+                max_bytes: {
+                    let v = l.max_bytes.unwrap_or(64 << 20);
+                    if !(4096..=1 << 40).contains(&v) {
+                        return Err(Invalid::new(
+                            "output.log",
+                            "max_bytes",
+                            v,
+                            "4096 bytes to 1 TiB",
+                        ));
+                    }
+                    v
+                },
+                keep: {
+                    let v = l.keep.unwrap_or(8);
+                    if !(1..=1000).contains(&v) {
+                        return Err(Invalid::new("output.log", "keep", v, "1 to 1000 files"));
+                    }
+                    v
+                },
+                flush_interval_s: range(
+                    "output.log",
+                    "flush_interval_s",
+                    l.flush_interval_s.unwrap_or(1.0),
+                    |v| v > 0.0 && v <= 1.0,
+                    "above 0 and at most 1 s (a power cut loses at most this much)",
+                )?,
+            })
+        } else {
+            None
+        };
+        let udp = match o.udp {
+            None => None,
+            Some(u) => {
+                let t = u.target.ok_or_else(|| {
+                    Invalid::new("output.udp", "target", "(missing)", "HOST:PORT")
+                })?;
+                Some(addr("output.udp", "target", &t)?)
+            }
+        };
+        let mavlink = match o.mavlink {
+            None => None,
+            Some(m) => {
+                let s = "output.mavlink";
+                let url = m.url.ok_or_else(|| {
+                    Invalid::new(
+                        s,
+                        "url",
+                        "(missing)",
+                        "udp:HOST:PORT or serial:/dev/ttyX:BAUD",
+                    )
+                })?;
+                let link = if let Some(a) = url.strip_prefix("udp:") {
+                    MavlinkLink::Udp(addr(s, "url", a)?)
+                } else if let Some(rest) = url.strip_prefix("serial:") {
+                    let (p, b) = rest.rsplit_once(':').unwrap_or((rest, "57600"));
+                    let baud: u32 = b
+                        .parse()
+                        .ok()
+                        .filter(|b| (1200..=4_000_000).contains(b))
+                        .ok_or_else(|| {
+                            Invalid::new(
+                                s,
+                                "url",
+                                &url,
+                                "serial:/dev/ttyX:BAUD with BAUD 1200 to 4000000",
+                            )
+                        })?;
+                    MavlinkLink::Serial {
+                        path: PathBuf::from(p),
+                        baud,
+                    }
+                } else {
+                    return Err(Invalid::new(
+                        s,
+                        "url",
+                        &url,
+                        "udp:HOST:PORT or serial:/dev/ttyX:BAUD",
+                    ));
+                };
+                let system_id = m.system_id.unwrap_or(1);
+                if system_id == 0 {
+                    return Err(Invalid::new(s, "system_id", 0, "1 to 255 (the vehicle's)"));
+                }
+                let component_id = m.component_id.unwrap_or(197);
+                if component_id == 0 {
+                    return Err(Invalid::new(s, "component_id", 0, "1 to 255"));
+                }
+                Some(MavlinkConfig {
+                    link,
+                    system_id,
+                    component_id,
+                })
+            }
+        };
+        let status = match self.status {
+            None => None,
+            Some(s) => Some(StatusConfig {
+                listen: addr(
+                    "status",
+                    "listen",
+                    s.listen.as_deref().unwrap_or("127.0.0.1:8080"),
+                )?,
+                jpeg_quality: {
+                    let q = s.jpeg_quality.unwrap_or(75);
+                    if !(10..=100).contains(&q) {
+                        return Err(Invalid::new("status", "jpeg_quality", q, "10 to 100"));
+                    }
+                    q
+                },
+            }),
+        };
+        Ok(Config {
+            source,
+            camera,
+            marker_diameter_m,
+            led_colour,
+            zoom,
+            detect,
+            controller: self.controller,
+            filter,
+            site,
+            output: OutputConfig { log, udp, mavlink },
+            status,
+            service,
+        })
+    }
+}
+
+fn detect_invalid(section: &str, e: crate::detect::DetectError) -> Invalid {
+    match e {
+        crate::detect::DetectError::InvalidParameter {
+            name,
+            value,
+            allowed,
+        } => Invalid::new(section, name, value, allowed),
+        other => Invalid::new(section, "?", "", other.to_string()),
+    }
+}

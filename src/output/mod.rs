@@ -1,0 +1,240 @@
+//! Outputs. Every one carries the same object per estimate ([`Record`], DESIGN "Outputs share one
+//! schema"): the trajectory log ([`trajlog`]), the UDP stream ([`udp`]), the status page's `/state`
+//! ([`status`]); MAVLink ([`mavlink`]) carries its numbers in ODOMETRY.
+
+pub mod mavlink;
+pub mod status;
+pub mod trajlog;
+pub mod udp;
+
+use crate::config::{LocalFrame, SiteConfig};
+use crate::control::Mode;
+use crate::estimate::localiser::Estimate;
+use crate::types::PtzPose;
+use serde::{Deserialize, Serialize};
+
+/// Errors of an output; each names the file or address.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        source: std::io::Error,
+    },
+}
+
+impl OutputError {
+    pub fn io(what: impl std::fmt::Display, source: std::io::Error) -> Self {
+        OutputError::Io {
+            what: what.to_string(),
+            source,
+        }
+    }
+}
+
+/// The position in the vehicle's local frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LocalPosition {
+    pub frame: LocalFrame,
+    /// North (forward for local_frd), east (right), down, metres.
+    pub n_m: f64,
+    pub e_m: f64,
+    pub d_m: f64,
+    pub covariance_m2: [[f64; 3]; 3],
+}
+
+/// One estimate, as every output carries it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Record {
+    /// Exposure time of the frame on the process's monotonic clock.
+    pub t_mono_s: f64,
+    /// The same instant in UTC (RFC 3339) and as UNIX microseconds (MAVLink's time_usec).
+    pub t_utc: String,
+    pub time_usec: u64,
+    pub frame_index: u64,
+    /// "locked" while tracking, "searching" while the controller hunts for the marker.
+    pub lock: String,
+    /// Camera base frame: x forward (pan 0), y left, z up.
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub covariance_m2: [[f64; 3]; 3],
+    pub local: LocalPosition,
+    pub rho_m: f64,
+    pub rho_var_m2: f64,
+    pub azimuth_rad: f64,
+    pub elevation_rad: f64,
+    pub pan_rad: f64,
+    pub tilt_rad: f64,
+    pub zoom_state: u8,
+    pub hfov_rad: f64,
+    pub score: f64,
+    /// Counts the times the track was re-acquired (the position may jump then).
+    pub reset_counter: u8,
+    /// 1 (worst) to 100 (best); from the detection score and the range's spread.
+    pub quality: u8,
+}
+
+/// The lock state's name in the outputs.
+pub fn lock_name(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Track => "locked",
+        Mode::Search => "searching",
+    }
+}
+
+/// Camera base (x forward, y left, z up) → the site's local frame (x north/forward, y east/right,
+/// z down): a rotation by the heading about the vertical, y and z flipped, then the camera's
+/// position. Returns the rotation too (for the covariance).
+pub fn to_local(site: &SiteConfig, p: [f64; 3]) -> ([f64; 3], [[f64; 3]; 3]) {
+    let (s, c) = site.heading_rad.sin_cos();
+    // Columns: where the base frame's x, y (left), z (up) point in north-east-down.
+    let r = [[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]];
+    let mut out = site.camera_ned_m;
+    for (i, o) in out.iter_mut().enumerate() {
+        *o += r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2];
+    }
+    (out, r)
+}
+
+/// R·C·Rᵀ.
+pub fn rotate_cov(r: &[[f64; 3]; 3], c: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let mut rc = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            rc[i][j] = (0..3).map(|k| r[i][k] * c[k][j]).sum();
+        }
+    }
+    let mut out = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            out[i][j] = (0..3).map(|k| rc[i][k] * r[j][k]).sum();
+        }
+    }
+    out
+}
+
+/// Quality 1–100: the detection's confidence, halved where ρ's standard deviation reaches 5 % of ρ.
+pub fn quality(score: f64, rho_m: f64, rho_var_m2: f64) -> u8 {
+    let rel = rho_var_m2.max(0.0).sqrt() / rho_m.abs().max(0.1);
+    let spread = 1.0 / (1.0 + (rel / 0.05).powi(2));
+    (score.clamp(0.0, 1.0) * spread * 100.0)
+        .round()
+        .clamp(1.0, 100.0) as u8
+}
+
+/// The wall-clock instant of a monotonic time, given one simultaneous reading of both clocks.
+pub fn wall_time(
+    t_mono_s: f64,
+    now_mono_s: f64,
+    now_wall: std::time::SystemTime,
+) -> std::time::SystemTime {
+    let back = now_mono_s - t_mono_s;
+    if back >= 0.0 {
+        now_wall - std::time::Duration::from_secs_f64(back)
+    } else {
+        now_wall + std::time::Duration::from_secs_f64(-back)
+    }
+}
+
+/// Everything a record is made from.
+pub struct RecordInput<'a> {
+    pub estimate: &'a Estimate,
+    pub pose: &'a PtzPose,
+    pub frame_index: u64,
+    pub mode: Mode,
+    pub wall: std::time::SystemTime,
+    pub reset_counter: u8,
+}
+
+impl Record {
+    pub fn new(site: &SiteConfig, i: RecordInput<'_>) -> Record {
+        let e = i.estimate;
+        let p = e.position_m;
+        let (l, r) = to_local(site, p);
+        let time_usec = i
+            .wall
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_micros() as u64)
+            .unwrap_or(0);
+        // Rounded to the microsecond so t_utc and time_usec name the same instant.
+        let wall = std::time::UNIX_EPOCH + std::time::Duration::from_micros(time_usec);
+        Record {
+            t_mono_s: e.t_s,
+            t_utc: humantime::format_rfc3339_micros(wall).to_string(),
+            time_usec,
+            frame_index: i.frame_index,
+            lock: lock_name(i.mode).to_string(),
+            x_m: p[0],
+            y_m: p[1],
+            z_m: p[2],
+            covariance_m2: e.covariance_m2,
+            local: LocalPosition {
+                frame: site.frame,
+                n_m: l[0],
+                e_m: l[1],
+                d_m: l[2],
+                covariance_m2: rotate_cov(&r, &e.covariance_m2),
+            },
+            rho_m: e.rho_m,
+            rho_var_m2: e.rho_var_m2,
+            azimuth_rad: e.azimuth_rad,
+            elevation_rad: e.elevation_rad,
+            pan_rad: i.pose.pan_rad,
+            tilt_rad: i.pose.tilt_rad,
+            zoom_state: e.zoom_state,
+            hfov_rad: e.hfov_rad,
+            score: e.score,
+            reset_counter: i.reset_counter,
+            quality: quality(e.score, e.rho_m, e.rho_var_m2),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn site(h_deg: f64) -> SiteConfig {
+        SiteConfig {
+            frame: LocalFrame::LocalNed,
+            heading_rad: h_deg.to_radians(),
+            camera_ned_m: [1.0, 2.0, -1.5],
+        }
+    }
+
+    #[test]
+    fn base_frame_to_ned() {
+        // Facing north: forward is north, left is west, up is −down.
+        let (l, _) = to_local(&site(0.0), [10.0, 3.0, 4.0]);
+        let want = [11.0, -1.0, -5.5];
+        for k in 0..3 {
+            assert!((l[k] - want[k]).abs() < 1e-12, "{l:?}");
+        }
+        // Facing east: forward is east, left is north.
+        let (l, _) = to_local(&site(90.0), [10.0, 3.0, 0.0]);
+        let want = [4.0, 12.0, -1.5];
+        for k in 0..3 {
+            assert!((l[k] - want[k]).abs() < 1e-12, "{l:?}");
+        }
+    }
+
+    #[test]
+    fn covariance_rotates_with_the_frame() {
+        let (_, r) = to_local(&site(90.0), [0.0; 3]);
+        let c = [[4.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 9.0]];
+        let l = rotate_cov(&r, &c);
+        // Forward variance (4) lands on east, left's (1) on north, up's on down.
+        assert!((l[0][0] - 1.0).abs() < 1e-12 && (l[1][1] - 4.0).abs() < 1e-12);
+        assert!((l[2][2] - 9.0).abs() < 1e-12 && l[0][1].abs() < 1e-12);
+    }
+
+    #[test]
+    fn quality_falls_with_spread_and_stays_in_range() {
+        let good = quality(0.9, 10.0, 0.01);
+        let poor = quality(0.9, 10.0, 4.0);
+        assert!(good > 80 && (1..20).contains(&poor), "{good} {poor}");
+        assert_eq!(quality(0.0, 10.0, 0.0), 1);
+        assert_eq!(quality(1.0, 10.0, 0.0), 100);
+    }
+}

@@ -1,0 +1,41 @@
+//! UDP JSON: one [`Record`] per datagram to a host:port. A receiver that is not listening costs
+//! nothing: send errors (ICMP "connection refused" comes back on the next send) are counted, not fatal.
+
+use super::{OutputError, Record};
+use std::net::{SocketAddr, UdpSocket};
+
+pub struct UdpSink {
+    socket: UdpSocket,
+    target: SocketAddr,
+    pub sent: u64,
+    pub errors: u64,
+}
+
+impl UdpSink {
+    pub fn open(target: SocketAddr) -> Result<Self, OutputError> {
+        let bind: SocketAddr = if target.is_ipv4() {
+            "0.0.0.0:0".parse().expect("literal")
+        } else {
+            "[::]:0".parse().expect("literal")
+        };
+        let socket =
+            UdpSocket::bind(bind).map_err(|e| OutputError::io(format!("UDP to {target}"), e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| OutputError::io(format!("UDP to {target}"), e))?;
+        Ok(UdpSink {
+            socket,
+            target,
+            sent: 0,
+            errors: 0,
+        })
+    }
+
+    pub fn send(&mut self, r: &Record) {
+        let bytes = serde_json::to_vec(r).expect("records serialise");
+        match self.socket.send_to(&bytes, self.target) {
+            Ok(_) => self.sent += 1,
+            Err(_) => self.errors += 1,
+        }
+    }
+}

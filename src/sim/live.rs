@@ -1,0 +1,258 @@
+//! The simulator as a live frame source for `ptzloc run` (`[source] kind = "sim"`): frames are
+//! rendered in real time on the service's clock from the virtual PTZ head's true state, which the
+//! service steers through its PTZ worker like a real camera (in-process, or over a protocol
+//! through the emulator). Always the newest frame: when rendering falls behind, frames are skipped
+//! as a capture card's ring buffer would. The pipeline reads only the pixels; the truth stays here.
+//!
+//! Fault injection ([`SimFaults`]): a stall delivers no frames for a while, a silent window makes
+//! the head answer nothing, listed frames arrive corrupt.
+
+use super::render::{Renderer, RobotPose, SceneConfig};
+use super::scenario::Scenario;
+use crate::capture::{CaptureError, FrameSource};
+use crate::clock::Clock;
+use crate::config::SimFaults;
+use crate::geometry::{self, CameraView};
+use crate::ptz::virtual_ptz::{PtzFaults, VirtualPtz, VirtualPtzParams};
+use crate::ptz::ZoomTable;
+use crate::types::Frame;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Time from exposure to the frame reaching the box (HDMI capture).
+const VIDEO_LATENCY_S: f64 = 0.06;
+
+pub struct LiveSim {
+    scenario: Scenario,
+    renderer: Renderer,
+    head: VirtualPtz,
+    clock: Arc<dyn Clock>,
+    period: f64,
+    t0: f64,
+    next_k: u64,
+    width: u32,
+    height: u32,
+    repeat: bool,
+    faults: SimFaults,
+    delivered: u64,
+    skipped: u64,
+    stalled: bool,
+}
+
+impl LiveSim {
+    /// Starts the simulated world at the clock's now. The head starts aimed a few degrees off the
+    /// take-off point, zoomed out, as an installer would leave it.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        scenario: Scenario,
+        seed: u64,
+        fps: f64,
+        width: u32,
+        height: u32,
+        repeat: bool,
+        faults: SimFaults,
+        zoom: ZoomTable,
+        clock: Arc<dyn Clock>,
+    ) -> Self {
+        let start = scenario.trajectory.position(scenario.trajectory.start_s());
+        let (az0, el0) = geometry::direction_to_az_el(start);
+        let params = VirtualPtzParams {
+            initial_pan_rad: az0 + 3f64.to_radians(),
+            initial_tilt_rad: el0 - 2f64.to_radians(),
+            zoom_table: zoom,
+            ..VirtualPtzParams::default()
+        };
+        let head = VirtualPtz::new(params, clock.clone());
+        let mut scene = SceneConfig::for_scene(scenario.backdrop, scenario.lighting);
+        scene.width = width;
+        scene.height = height;
+        let renderer = Renderer::new(scene, seed);
+        let t0 = clock.now();
+        LiveSim {
+            scenario,
+            renderer,
+            head,
+            clock,
+            period: 1.0 / fps,
+            t0,
+            next_k: 0,
+            width,
+            height,
+            repeat,
+            faults,
+            delivered: 0,
+            skipped: 0,
+            stalled: false,
+        }
+    }
+
+    /// The simulated head, for the service to drive (in-process or behind the emulator).
+    pub fn head(&self) -> VirtualPtz {
+        self.head.clone()
+    }
+
+    fn in_window(w: Option<(f64, f64)>, t: f64) -> bool {
+        w.is_some_and(|(a, d)| t >= a && t < a + d)
+    }
+
+    fn robot(&self, t: f64) -> RobotPose {
+        let tr = &self.scenario.trajectory;
+        let [roll, pitch, yaw] = tr.attitude(t);
+        RobotPose {
+            position: tr.position(t),
+            roll,
+            pitch,
+            yaw,
+        }
+    }
+}
+
+impl FrameSource for LiveSim {
+    fn next_frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CaptureError> {
+        let deadline = self.clock.now() + timeout.as_secs_f64();
+        loop {
+            let now = self.clock.now();
+            // The camera answers nothing during its silent window.
+            let silent = Self::in_window(self.faults.camera_silent_s, now);
+            if self.head.faults().silent != silent {
+                self.head.set_faults(PtzFaults {
+                    silent,
+                    ..self.head.faults()
+                });
+            }
+            // Newest frame that has arrived by now; skip the ones rendering fell behind on.
+            let arrived = ((now - self.t0 - VIDEO_LATENCY_S) / self.period).floor();
+            if arrived >= 0.0 && arrived as u64 > self.next_k {
+                self.skipped += arrived as u64 - self.next_k;
+                self.next_k = arrived as u64;
+            }
+            let k = self.next_k;
+            let t_exp = self.t0 + k as f64 * self.period;
+            let arrive = t_exp + VIDEO_LATENCY_S;
+            if arrive > now {
+                if arrive > deadline {
+                    self.clock.sleep_until(deadline);
+                    return Ok(None);
+                }
+                self.clock.sleep_until(arrive);
+                continue;
+            }
+            self.next_k = k + 1;
+            let since_start = t_exp - self.t0;
+            self.stalled = Self::in_window(self.faults.source_stall_s, since_start);
+            if self.stalled {
+                if self.clock.now() >= deadline {
+                    return Ok(None);
+                }
+                continue;
+            }
+            if self.faults.corrupt_frames.contains(&k) {
+                return Err(CaptureError::Format {
+                    what: format!("simulated frame {k}"),
+                    message: "corrupt frame (fault injection): dropped".into(),
+                });
+            }
+            let tr = &self.scenario.trajectory;
+            let dur = tr.duration_s().max(self.period);
+            let mut tt = since_start;
+            if tt > dur {
+                if !self.repeat {
+                    return Err(CaptureError::Ended(format!(
+                        "simulated {} after {dur:.1} s",
+                        self.scenario.name
+                    )));
+                }
+                tt %= dur;
+            }
+            let tt = tr.start_s() + tt;
+            let exposure = self.renderer.config().exposure_s;
+            let view = |t: f64| {
+                let h = self.head.true_state_at(t);
+                CameraView {
+                    pan: h.pan_rad,
+                    tilt: h.tilt_rad,
+                    hfov: h.hfov_rad,
+                    width: self.width as f64,
+                    height: self.height as f64,
+                }
+            };
+            let v0 = view(t_exp - exposure / 2.0);
+            let v1 = view(t_exp + exposure / 2.0);
+            let r0 = self.robot(tt - exposure / 2.0);
+            let r1 = self.robot(tt + exposure / 2.0);
+            let image = self.renderer.render(k, &v0, &v1, &r0, &r1);
+            self.delivered += 1;
+            return Ok(Some(Frame {
+                index: k,
+                t_s: t_exp,
+                image,
+            }));
+        }
+    }
+
+    fn status(&self) -> String {
+        format!(
+            "simulator {} {}x{}: {} frames delivered, {} skipped{}",
+            self.scenario.name,
+            self.width,
+            self.height,
+            self.delivered,
+            self.skipped,
+            if self.stalled {
+                ", stalled (fault injection)"
+            } else {
+                ""
+            }
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::ManualClock;
+
+    #[test]
+    fn delivers_the_newest_frame_and_injects_faults() {
+        let clock = ManualClock::new(0.0);
+        let faults = SimFaults {
+            source_stall_s: Some((1.0, 1.0)),
+            corrupt_frames: vec![3],
+            ..Default::default()
+        };
+        let s = Scenario::builtin("s-path", 1).unwrap();
+        let mut src = LiveSim::new(
+            s,
+            1,
+            10.0,
+            320,
+            180,
+            true,
+            faults,
+            ZoomTable::paper(),
+            Arc::new(clock.clone()),
+        );
+        // Before the first frame's arrival (60 ms latency): nothing within the timeout.
+        assert!(src.next_frame(Duration::ZERO).unwrap().is_none());
+        clock.set(0.07);
+        let f = src.next_frame(Duration::ZERO).unwrap().unwrap();
+        assert_eq!((f.index, f.t_s), (0, 0.0));
+        assert_eq!((f.image.width(), f.image.height()), (320, 180));
+        // Rendering fell behind by two frames: the newest comes next.
+        clock.set(0.27);
+        let f = src.next_frame(Duration::ZERO).unwrap().unwrap();
+        assert_eq!(f.index, 2);
+        clock.set(0.37);
+        assert!(matches!(
+            src.next_frame(Duration::ZERO),
+            Err(CaptureError::Format { .. })
+        ));
+        // The stall window [1, 2) s of exposure time delivers nothing.
+        clock.set(1.5);
+        assert!(src.next_frame(Duration::ZERO).unwrap().is_none());
+        assert!(src.status().contains("stalled"));
+        clock.set(2.07);
+        let f = src.next_frame(Duration::ZERO).unwrap().unwrap();
+        assert_eq!(f.index, 20);
+    }
+}
