@@ -829,6 +829,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
     let mut last_status_t = f64::NEG_INFINITY;
     let mut was_healthy = true;
     let mut first_frame_logged = false;
+    let mut camera_failing = false;
     loop {
         if stop_signal.load(Ordering::Relaxed) || shared.source_ended.load(Ordering::Relaxed) {
             break;
@@ -880,7 +881,22 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
         let cam = match &worker {
             Some(w) => {
                 let s = w.stats();
-                if s.consecutive_failures > 0 {
+                let failing = s.consecutive_failures >= 3;
+                if failing != camera_failing {
+                    camera_failing = failing;
+                    if failing {
+                        log::log(
+                            Level::Warning,
+                            &format!(
+                                "camera not answering: {}; retrying with backoff",
+                                s.last_error.clone().unwrap_or_default()
+                            ),
+                        );
+                    } else {
+                        log::log(Level::Notice, "camera answering again");
+                    }
+                }
+                if failing {
                     format!(
                         "{camera_name}: not answering ({} failures: {})",
                         s.consecutive_failures,

@@ -122,6 +122,7 @@ impl FrameSource for LiveSim {
             }
             // Newest frame that has arrived by now; skip the ones rendering fell behind on.
             let arrived = ((now - self.t0 - VIDEO_LATENCY_S) / self.period).floor();
+            let first_candidate = self.next_k;
             if arrived >= 0.0 && arrived as u64 > self.next_k {
                 self.skipped += arrived as u64 - self.next_k;
                 self.next_k = arrived as u64;
@@ -146,7 +147,12 @@ impl FrameSource for LiveSim {
                 }
                 continue;
             }
-            if self.faults.corrupt_frames.contains(&k) {
+            // A corrupt frame is reported even when rendering skipped past it.
+            let before = self.faults.corrupt_frames.len();
+            self.faults
+                .corrupt_frames
+                .retain(|c| !(first_candidate..=k).contains(c));
+            if self.faults.corrupt_frames.len() != before {
                 return Err(CaptureError::Format {
                     what: format!("simulated frame {k}"),
                     message: "corrupt frame (fault injection): dropped".into(),

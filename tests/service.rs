@@ -1,0 +1,515 @@
+//! `ptzloc run` as systemd runs it: the notify protocol through a real `UnixDatagram` as
+//! `NOTIFY_SOCKET`, the watchdog (pings stop while a stage is stuck, and resume), SIGTERM, exit 78
+//! on bad configurations, and fault runs on the simulator (frame source stalls, camera silent,
+//! corrupt frame) in which the service survives, says so, and loses no log line.
+//!
+//! The figures the issue asks for (time to READY=1, peak RSS, stop time) are printed; run with
+//! `cargo test --test service -- --nocapture` to see them.
+
+use std::io::Read;
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ptzloc");
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ptzloc-service-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Datagrams received on the notify socket, with their arrival time after spawn.
+type Log = Arc<Mutex<Vec<(f64, String)>>>;
+
+struct Service {
+    child: Child,
+    spawned: Instant,
+    notes: Log,
+    dir: PathBuf,
+}
+
+fn sim_config(dir: &Path, extra: &str) -> PathBuf {
+    let cfg = format!(
+        "[source]\nkind = \"sim\"\nscenario = \"s-path\"\nfps = 12.5\n{extra}\n\
+         [output.log]\ndir = \"{}\"\n[service]\nstall_timeout_s = 1.0\nstate_dir = \"{}\"\n",
+        dir.join("log").display(),
+        dir.display()
+    );
+    let p = dir.join("ptzloc.toml");
+    std::fs::write(&p, cfg).unwrap();
+    p
+}
+
+impl Service {
+    fn start(dir: &Path, config: &Path, watchdog_usec: u64) -> Service {
+        let sock_path = dir.join("notify.sock");
+        let _ = std::fs::remove_file(&sock_path);
+        let sock = UnixDatagram::bind(&sock_path).unwrap();
+        sock.set_read_timeout(Some(Duration::from_millis(100)))
+            .unwrap();
+        let notes: Log = Arc::new(Mutex::new(Vec::new()));
+        let spawned = Instant::now();
+        let child = Command::new(BIN)
+            .args(["run", "--config"])
+            .arg(config)
+            .env("NOTIFY_SOCKET", &sock_path)
+            .env("WATCHDOG_USEC", watchdog_usec.to_string())
+            .env_remove("WATCHDOG_PID")
+            .env_remove("JOURNAL_STREAM")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(dir.join("stderr.txt")).unwrap())
+            .spawn()
+            .unwrap();
+        let n = notes.clone();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            loop {
+                match sock.recv(&mut buf) {
+                    Ok(k) => {
+                        let t = spawned.elapsed().as_secs_f64();
+                        let msg = String::from_utf8_lossy(&buf[..k]).to_string();
+                        for line in msg.lines() {
+                            n.lock().unwrap().push((t, line.to_string()));
+                        }
+                    }
+                    Err(e)
+                        if e.kind() == std::io::ErrorKind::WouldBlock
+                            || e.kind() == std::io::ErrorKind::TimedOut =>
+                    {
+                        if Arc::strong_count(&n) == 1 {
+                            return;
+                        }
+                    }
+                    Err(_) => return,
+                }
+            }
+        });
+        Service {
+            child,
+            spawned,
+            notes,
+            dir: dir.to_path_buf(),
+        }
+    }
+
+    fn first(&self, prefix: &str, within: Duration) -> Option<f64> {
+        let t0 = Instant::now();
+        while t0.elapsed() < within {
+            if let Some((t, _)) = self
+                .notes
+                .lock()
+                .unwrap()
+                .iter()
+                .find(|(_, m)| m.starts_with(prefix))
+            {
+                return Some(*t);
+            }
+            if let Ok(Some(_)) = self.child_status() {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    fn child_status(&self) -> std::io::Result<Option<std::process::ExitStatus>> {
+        // try_wait needs &mut; a shared peek through /proc is enough here.
+        let alive = Path::new(&format!("/proc/{}", self.child.id())).exists();
+        Ok(if alive {
+            None
+        } else {
+            Some(Default::default())
+        })
+    }
+
+    fn times(&self, prefix: &str) -> Vec<f64> {
+        self.notes
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(_, m)| m.starts_with(prefix))
+            .map(|(t, _)| *t)
+            .collect()
+    }
+
+    fn messages(&self, prefix: &str) -> Vec<String> {
+        self.notes
+            .lock()
+            .unwrap()
+            .iter()
+            .filter(|(_, m)| m.starts_with(prefix))
+            .map(|(_, m)| m.clone())
+            .collect()
+    }
+
+    /// Sends SIGTERM; returns (exit code, seconds to exit).
+    fn terminate(&mut self) -> (i32, f64) {
+        let t0 = Instant::now();
+        let ok = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok);
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                return (st.code().unwrap_or(-1), t0.elapsed().as_secs_f64());
+            }
+            if t0.elapsed() > Duration::from_secs(10) {
+                let _ = self.child.kill();
+                panic!("did not stop within 10 s of SIGTERM\n{}", self.stderr());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn stderr(&self) -> String {
+        let mut s = String::new();
+        let _ =
+            std::fs::File::open(self.dir.join("stderr.txt")).map(|mut f| f.read_to_string(&mut s));
+        s
+    }
+
+    fn sleep_until(&self, t: f64) {
+        let el = self.spawned.elapsed().as_secs_f64();
+        if t > el {
+            std::thread::sleep(Duration::from_secs_f64(t - el));
+        }
+    }
+}
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The largest gap between consecutive times within [a, b].
+fn largest_gap(ts: &[f64], a: f64, b: f64) -> f64 {
+    let mut inside: Vec<f64> = ts.iter().copied().filter(|t| *t >= a && *t <= b).collect();
+    inside.insert(0, a);
+    inside.push(b);
+    inside.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max)
+}
+
+fn log_lines(dir: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("log/trajectory.jsonl")).unwrap_or_default();
+    text.lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("corrupt log line {l:?}: {e}")))
+        .collect()
+}
+
+fn summary_line(stderr: &str) -> String {
+    stderr
+        .lines()
+        .find(|l| l.contains("stopped in"))
+        .unwrap_or_else(|| panic!("no summary line:\n{stderr}"))
+        .to_string()
+}
+
+/// The number after `word` in `line` ("… 112 log lines" → 112 for "log lines").
+fn count_before(line: &str, word: &str) -> u64 {
+    let i = line
+        .find(word)
+        .unwrap_or_else(|| panic!("{word} in {line}"));
+    line[..i]
+        .split_whitespace()
+        .last()
+        .unwrap()
+        .trim_matches(',')
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn notify_protocol_watchdog_stall_and_sigterm() {
+    let dir = tmp("notify");
+    // The detect stage hangs inside one iteration from 3 s to 6 s after start.
+    let cfg = sim_config(
+        &dir,
+        "[source.faults]\nhang_stage = \"detect\"\nhang_s = [3.0, 3.0]\n",
+    );
+    let mut s = Service::start(&dir, &cfg, 400_000);
+    let ready = s
+        .first("READY=1", Duration::from_secs(20))
+        .unwrap_or_else(|| panic!("no READY=1\n{}", s.stderr()));
+    println!("READY=1 {ready:.2} s after spawn (simulator, traditional detector)");
+    s.sleep_until(9.0);
+    let pings = s.times("WATCHDOG=1");
+    // Every half of WATCHDOG_USEC (0.2 s) while healthy: before the hang and after it.
+    assert!(
+        largest_gap(&pings, ready + 0.5, 3.0) < 0.45,
+        "pings before the stall {pings:?}"
+    );
+    // The stall is noticed within the stall timeout (1 s) and the pings stop until it ends.
+    let stall_gap = largest_gap(&pings, 3.0, 6.5);
+    assert!(
+        stall_gap > 2.0,
+        "pings should stop while detect hangs: gap {stall_gap:.2} s in {pings:?}"
+    );
+    assert!(
+        pings.iter().any(|t| *t > 6.2 && *t < 8.0),
+        "pings resume once the stage turns again: {pings:?}"
+    );
+    let statuses = s.messages("STATUS=");
+    assert!(
+        statuses.iter().any(|m| m.contains("STALLED")),
+        "{statuses:?}"
+    );
+    assert!(statuses.iter().any(|m| m.contains("fps")), "{statuses:?}");
+    let (code, took) = s.terminate();
+    let stderr = s.stderr();
+    println!(
+        "SIGTERM → exit {code} in {took:.2} s; {}",
+        summary_line(&stderr)
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(took < 1.0, "stop took {took:.2} s");
+    let stopping = s.first("STOPPING=1", Duration::from_millis(500));
+    assert!(stopping.is_some(), "STOPPING=1 on SIGTERM");
+    assert!(stderr.contains("stalled: detect"), "{stderr}");
+    assert!(
+        stderr.contains("fault injection: stage detect hangs"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn fault_runs_survive_say_so_and_lose_no_log_line() {
+    let dir = tmp("faults");
+    let cfg = sim_config(
+        &dir,
+        "[source.faults]\nsource_stall_s = [2.0, 5.0]\ncamera_silent_s = [8.0, 3.0]\ncorrupt_frames = [130, 131]\n\
+         [camera]\nurl = \"emulated:visca-udp\"\ntimeout_s = 0.1\n",
+    );
+    let mut s = Service::start(&dir, &cfg, 1_000_000);
+    s.first("READY=1", Duration::from_secs(20))
+        .unwrap_or_else(|| panic!("no READY=1\n{}", s.stderr()));
+    s.sleep_until(13.5);
+    let pings = s.times("WATCHDOG=1");
+    // A source that delivers nothing is a loop still turning: healthy, pings go on.
+    assert!(
+        largest_gap(&pings, 2.5, 7.0) < 0.8,
+        "the stall must not stop the pings: {pings:?}"
+    );
+    let (code, took) = s.terminate();
+    let stderr = s.stderr();
+    assert_eq!(code, 0, "{stderr}");
+    println!("fault run: exit in {took:.2} s; {}", summary_line(&stderr));
+    assert!(
+        stderr.contains("no frame for"),
+        "the stall is logged:\n{stderr}"
+    );
+    assert!(
+        stderr.contains("camera not answering"),
+        "the silent camera is logged:\n{stderr}"
+    );
+    assert!(stderr.contains("camera answering again"), "{stderr}");
+    assert!(stderr.contains("corrupt frame"), "{stderr}");
+    let statuses = s.messages("STATUS=");
+    assert!(
+        statuses.iter().any(|m| m.contains("no frame for")),
+        "{statuses:?}"
+    );
+    assert!(
+        statuses.iter().any(|m| m.contains("camera not answering")),
+        "{statuses:?}"
+    );
+    // Every estimate reached the log, whole and in order.
+    let lines = log_lines(&dir);
+    let summary = summary_line(&stderr);
+    assert_eq!(
+        lines.len() as u64,
+        count_before(&summary, "estimates"),
+        "{summary}"
+    );
+    assert_eq!(
+        lines.len() as u64,
+        count_before(&summary, "log lines"),
+        "{summary}"
+    );
+    assert!(lines.len() > 20, "{} lines", lines.len());
+    let idx: Vec<u64> = lines
+        .iter()
+        .map(|l| l["frame_index"].as_u64().unwrap())
+        .collect();
+    assert!(idx.windows(2).all(|w| w[1] > w[0]), "{idx:?}");
+    // Estimates before the stall and after the camera came back.
+    let t: Vec<f64> = lines
+        .iter()
+        .map(|l| l["t_mono_s"].as_f64().unwrap())
+        .collect();
+    assert!(
+        t.iter().any(|t| *t < 2.0) && t.iter().any(|t| *t > 7.2),
+        "{t:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_configurations_exit_78_naming_the_key() {
+    let dir = tmp("badcfg");
+    let cases: [(&str, &str, &[&str]); 4] = [
+        (
+            "unknown",
+            "[controller]\nzoom_rule = 3\n",
+            &["unknown.toml:2:1", "zoom_rule"],
+        ),
+        (
+            "type",
+            "[source]\nkind = \"sim\"\nfps = \"fast\"\n",
+            &["type.toml:3:", "invalid type"],
+        ),
+        (
+            "range",
+            "[source]\nkind = \"sim\"\n\n[filter]\nparticles = 3\n",
+            &["range.toml:5:1", "[filter] particles = 3", "10 to 100000"],
+        ),
+        (
+            "v4l2",
+            "[source]\nkind = \"camera\"\n",
+            &[
+                "v4l2.toml:2:1",
+                "[source] kind = camera",
+                "sim, files or v4l2",
+            ],
+        ),
+    ];
+    for (name, text, want) in cases {
+        let p = dir.join(format!("{name}.toml"));
+        std::fs::write(&p, text).unwrap();
+        let out = Command::new(BIN)
+            .args(["run", "--config"])
+            .arg(&p)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(78), "{name}: {err}");
+        for w in want {
+            assert!(err.contains(w), "{name}: want {w:?} in {err}");
+        }
+        let out = Command::new(BIN)
+            .arg("check-config")
+            .arg(&p)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(78), "check-config {name}");
+    }
+    // A missing file names the path; no configuration at all never falls back to the simulator.
+    let out = Command::new(BIN)
+        .args(["run", "--config", "/nonexistent/ptzloc.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(78));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/ptzloc.toml"));
+    if !Path::new("/boot/firmware/ptzloc.toml").exists()
+        && !Path::new("/etc/ptzloc/ptzloc.toml").exists()
+    {
+        let out = Command::new(BIN)
+            .arg("run")
+            .env_remove("PTZLOC_CONFIG")
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(78));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("no configuration"));
+    }
+    // The printed default is a valid configuration, and check-config accepts it.
+    let out = Command::new(BIN)
+        .args(["run", "--print-default-config"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let p = dir.join("default.toml");
+    std::fs::write(&p, &out.stdout).unwrap();
+    let out = Command::new(BIN)
+        .arg("check-config")
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("valid"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_recording_replays_through_the_service() {
+    let dir = tmp("record");
+    let cfg = sim_config(&dir, "");
+    let rec = dir.join("rec");
+    let mut child = Command::new(BIN)
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .arg("--record")
+        .arg(&rec)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(5));
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(child.wait().unwrap().success());
+    let recorded = log_lines(&dir);
+    let index = std::fs::read_to_string(rec.join("frames.jsonl")).unwrap();
+    let n_frames = index.lines().count();
+    assert!(n_frames > 10, "{n_frames} frames recorded");
+    // Replay the folder: same frames, recorded poses, no camera.
+    let dir2 = tmp("replay");
+    let cfg2 = dir2.join("ptzloc.toml");
+    std::fs::write(
+        &cfg2,
+        format!(
+            "[source]\nkind = \"files\"\npath = \"{}\"\n[output.log]\ndir = \"{}\"\n[service]\nstate_dir = \"{}\"\n",
+            rec.display(),
+            dir2.join("log").display(),
+            dir2.display()
+        ),
+    )
+    .unwrap();
+    let out = Command::new(BIN)
+        .args(["run", "--config"])
+        .arg(&cfg2)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("no more frames"), "{err}");
+    let replayed = log_lines(&dir2);
+    // The replay sees the same pixels (through JPEG) and the recorded poses: where both runs
+    // estimated a frame, the measured direction agrees to 2 mrad.
+    assert!(!replayed.is_empty() && !recorded.is_empty());
+    let az = |v: &serde_json::Value| v["azimuth_rad"].as_f64().unwrap();
+    let mut matched = 0;
+    for b in &replayed {
+        if let Some(a) = recorded
+            .iter()
+            .find(|a| a["frame_index"] == b["frame_index"])
+        {
+            assert!(
+                (az(a) - az(b)).abs() < 2e-3,
+                "azimuth {} vs {}",
+                az(a),
+                az(b)
+            );
+            matched += 1;
+        }
+    }
+    assert!(
+        matched * 10 >= replayed.len() * 8,
+        "{matched} of {} replayed estimates match a live one",
+        replayed.len()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&dir2);
+}
