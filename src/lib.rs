@@ -3,6 +3,7 @@
 //! Ellipse Detection"). Section and equation numbers in comments are the paper's.
 
 pub mod bench;
+pub mod bench_insn;
 pub mod bench_ptz;
 pub mod capture;
 pub mod clock;

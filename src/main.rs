@@ -190,6 +190,31 @@ struct BenchArgs {
     /// Print the figures as one JSON document.
     #[arg(long)]
     json: bool,
+    /// Count aarch64 instructions per tracking frame: run BINARY (an aarch64 ptzloc) under
+    /// qemu-aarch64 with the instruction-counting plugin, once for the traditional detector and
+    /// once per --model (see .ci/aarch64.sh).
+    #[arg(long, value_name = "BINARY")]
+    insn_count: Option<PathBuf>,
+    /// The plugin for --insn-count (tools/qemu-insn: target/release/libptzloc_qemu_insn.so).
+    #[arg(
+        long,
+        value_name = "FILE.so",
+        default_value = "tools/qemu-insn/target/release/libptzloc_qemu_insn.so"
+    )]
+    qemu_plugin: PathBuf,
+    /// The emulator for --insn-count.
+    #[arg(long, default_value = "qemu-aarch64")]
+    qemu: String,
+    /// The target's library root for the emulator (-L).
+    #[arg(long, default_value = "/usr/aarch64-linux-gnu")]
+    sysroot: PathBuf,
+    /// (Run under the emulator by --insn-count.) The marked workload on the ROI PNGs in --rois.
+    #[arg(long, hide = true)]
+    insn_marks: bool,
+    #[arg(long, hide = true, value_name = "DIR")]
+    rois: Option<PathBuf>,
+    #[arg(long, hide = true, default_value = "cnn")]
+    detector: String,
 }
 
 #[derive(clap::Args)]
@@ -809,6 +834,46 @@ fn synth(a: SynthArgs) -> ExitCode {
 
 fn bench(a: BenchArgs) -> ExitCode {
     use ptzloc::bench::{self, BenchError, BenchOptions};
+    if a.insn_marks {
+        let Some(dir) = &a.rois else {
+            return fail(EXIT_USAGE, "--insn-marks needs --rois DIR");
+        };
+        return match ptzloc::bench_insn::workload(
+            dir,
+            &a.detector,
+            a.models.first().map(|p| p.as_path()),
+        ) {
+            Ok(_) => ExitCode::SUCCESS,
+            Err(e) => fail(EXIT_FAILURE, e),
+        };
+    }
+    if let Some(binary) = &a.insn_count {
+        let o = ptzloc::bench_insn::InsnOptions {
+            binary: binary.clone(),
+            plugin: a.qemu_plugin.clone(),
+            qemu: a.qemu.clone(),
+            sysroot: a.sysroot.clone(),
+            models: a.models.clone(),
+            frames: a.frames,
+            seed: a.seed,
+        };
+        let rows = match ptzloc::bench_insn::run(&o, |s| eprintln!("bench: {s}")) {
+            Ok(r) => r,
+            Err(e @ BenchError::Option { .. }) => return fail(EXIT_USAGE, e),
+            Err(e) => return fail(EXIT_FAILURE, e),
+        };
+        let text = if a.json {
+            serde_json::to_string_pretty(&serde_json::json!({ "aarch64_instructions": rows }))
+                .unwrap_or_default()
+                + "\n"
+        } else {
+            ptzloc::bench_insn::to_text(&rows)
+        };
+        if std::io::stdout().lock().write_all(text.as_bytes()).is_err() {
+            return ExitCode::from(EXIT_FAILURE);
+        }
+        return ExitCode::SUCCESS;
+    }
     if !(a.ptz_io_seconds > 0.0 && a.ptz_io_seconds <= 600.0) {
         return fail(EXIT_USAGE, "--ptz-io-seconds: above 0 and at most 600");
     }

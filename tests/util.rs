@@ -33,12 +33,25 @@ impl Drop for TempDir {
     }
 }
 
+/// A command that runs the built `ptzloc`. Under emulation (tests of a cross build run by
+/// qemu-user without binfmt) `$PTZLOC_TEST_RUNNER` names the emulator, e.g.
+/// `qemu-aarch64 -L /usr/aarch64-linux-gnu`.
+pub fn ptzloc_command() -> Command {
+    let bin = env!("CARGO_BIN_EXE_ptzloc");
+    match std::env::var("PTZLOC_TEST_RUNNER") {
+        Ok(r) if !r.trim().is_empty() => {
+            let mut parts = r.split_whitespace();
+            let mut c = Command::new(parts.next().expect("non-empty"));
+            c.args(parts).arg(bin);
+            c
+        }
+        _ => Command::new(bin),
+    }
+}
+
 /// Runs `ptzloc` with `args`.
 pub fn ptzloc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ptzloc"))
-        .args(args)
-        .output()
-        .expect("run ptzloc")
+    ptzloc_command().args(args).output().expect("run ptzloc")
 }
 
 pub fn stderr(o: &Output) -> String {

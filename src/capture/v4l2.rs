@@ -174,13 +174,17 @@ impl V4l2Source {
                     got.fourcc.str()
                 ),
             })?;
-        let params = dev
-            .set_params(&v4l::video::capture::Parameters::with_fps(p.fps.max(1)))
-            .map_err(|x| e("VIDIOC_S_PARM", x))?;
-        let fps = if params.interval.numerator > 0 {
-            params.interval.denominator as f64 / params.interval.numerator as f64
-        } else {
-            p.fps as f64
+        // Bridges whose rate is fixed by the HDMI source (the TC358743) have no S_PARM: take
+        // the source's rate then (ENOTTY/EINVAL), and fail only on other errors.
+        let fps = match dev.set_params(&v4l::video::capture::Parameters::with_fps(p.fps.max(1))) {
+            Ok(params) if params.interval.numerator > 0 => {
+                params.interval.denominator as f64 / params.interval.numerator as f64
+            }
+            Ok(_) => p.fps as f64,
+            Err(x) if matches!(x.raw_os_error(), Some(libc::ENOTTY) | Some(libc::EINVAL)) => {
+                p.fps as f64
+            }
+            Err(x) => return Err(e("VIDIOC_S_PARM", x)),
         };
         let matrix = p.matrix.unwrap_or(match got.colorspace {
             v4l::format::Colorspace::Rec709 => YuvMatrix::Bt709,

@@ -1,0 +1,89 @@
+#!/usr/bin/env bash
+# The box's architecture on this x86 machine: cross build with Debian's toolchain, the tests under
+# qemu-aarch64, a simulator run compared with the x86 binary, the stripped size, the .deb.
+# From a fresh machine: installs gcc-aarch64-linux-gnu, libc6-dev-arm64-cross, qemu-user,
+# libclang-dev (bindgen for the v4l crate) and the rustup target when missing.
+#
+#   .ci/aarch64.sh [X86_BINARY]     (default target/debug/ptzloc; built if missing)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+T=aarch64-unknown-linux-gnu
+SECONDS=0
+say() { printf '\n--- aarch64: %s (t=%ss)\n' "$1" "$SECONDS"; }
+
+need=()
+command -v aarch64-linux-gnu-gcc >/dev/null || need+=(gcc-aarch64-linux-gnu libc6-dev-arm64-cross)
+command -v qemu-aarch64 >/dev/null || need+=(qemu-user)
+ls /usr/lib/llvm-*/lib/libclang.so* >/dev/null 2>&1 || need+=(libclang-dev)
+if [ ${#need[@]} -gt 0 ]; then
+  sudo_=""; [ "$(id -u)" -ne 0 ] && sudo_="sudo"
+  $sudo_ apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo_ apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
+fi
+rustup target add "$T" >/dev/null 2>&1
+export BINDGEN_EXTRA_CLANG_ARGS_aarch64_unknown_linux_gnu="--sysroot=/usr/aarch64-linux-gnu"
+
+say "release build with V4L2 (linker and runner from .cargo/config.toml)"
+cargo build -q --release --features v4l2 --target "$T"
+bin="target/$T/release/ptzloc"
+file "$bin" 2>/dev/null | grep -q 'ARM aarch64' || readelf -h "$bin" | grep -q AArch64
+stripped=$(mktemp)
+aarch64-linux-gnu-strip -o "$stripped" "$bin"
+model_kib=$(( $(stat -c %s models/ellipse_cnn.onnx) / 1024 ))
+echo "aarch64 release binary: $(( $(stat -c %s "$stripped") / 1024 )) KiB stripped (model beside it: $model_kib KiB)"
+rm -f "$stripped"
+
+say "tests under qemu-aarch64 (the runner in .cargo/config.toml)"
+# The library's unit tests and the integration tests that check numbers (ellipse fit against
+# OpenCV, Butterworth against scipy, the CNN in tract against onnxruntime's golden outputs, the
+# command line, capture conversion). Left out, as timing-bound under emulation: tests/sim.rs and
+# tests/ptz.rs (closed loops on loopback sockets with wall-clock timeouts) and tests/service.rs
+# (real-time rendering); they run natively in the main test step.
+PTZLOC_TEST_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu" \
+  cargo test -q --release --features v4l2 --target "$T" --lib \
+  --test ellipse_fit --test butterworth --test cnn --test golden --test cli --test capture
+
+say "the same simulator run on aarch64 and x86"
+x86=${1:-target/debug/ptzloc}
+[ -x "$x86" ] || cargo build -q
+run_sim() { "$@" sim --frames 50 --seed 3 --json -q; }
+a=$(mktemp); b=$(mktemp)
+run_sim qemu-aarch64 -L /usr/aarch64-linux-gnu "$bin" > "$a"
+run_sim "$x86" > "$b"
+python3 - "$a" "$b" <<'PY'
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:3])
+def leaves(x, path=""):
+    if isinstance(x, dict):
+        for k, v in x.items():
+            if k != "timing":           # wall-clock figures differ by design
+                yield from leaves(v, f"{path}.{k}")
+    elif isinstance(x, list):
+        for i, v in enumerate(x):
+            yield from leaves(v, f"{path}[{i}]")
+    else:
+        yield path, x
+la, lb = dict(leaves(a)), dict(leaves(b))
+assert la.keys() == lb.keys(), set(la) ^ set(lb)
+worst, n, exact = 0.0, 0, 0
+for k, va in la.items():
+    vb = lb[k]
+    if isinstance(va, (int, float)) and isinstance(vb, (int, float)) and not isinstance(va, bool):
+        n += 1
+        if isinstance(va, int) and isinstance(vb, int):
+            assert va == vb, f"{k}: {va} (aarch64) vs {vb} (x86): counts must agree"
+        d = abs(va - vb) / max(1e-9, abs(va), abs(vb))
+        exact += d == 0
+        worst = max(worst, d)
+    else:
+        assert va == vb, f"{k}: {va!r} vs {vb!r}"
+# Tolerance: floating point may differ in the last bits (libm), the tracking may not.
+assert worst < 1e-6, f"largest relative difference {worst:.3g}"
+print(f"aarch64 vs x86: {n} numbers, {exact} identical, largest relative difference {worst:.2g} (tolerance 1e-6); counts identical")
+PY
+rm -f "$a" "$b"
+
+say "Debian package"
+deb=$(packaging/build-deb.sh "$T")
+packaging/test-deb.sh "$deb"
+say "done"
