@@ -5,6 +5,8 @@
 # libclang-dev (bindgen for the v4l crate) and the rustup target when missing.
 #
 #   .ci/aarch64.sh [X86_BINARY]     (default target/debug/ptzloc; built if missing)
+#   PTZLOC_PYTHON=venv/bin/python   also counts the int8 form of the model (needs models/train's
+#                                   requirements: onnxruntime's quantiser)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 T=aarch64-unknown-linux-gnu
@@ -82,6 +84,20 @@ assert worst < 1e-6, f"largest relative difference {worst:.3g}"
 print(f"aarch64 vs x86: {n} numbers, {exact} identical, largest relative difference {worst:.2g} (tolerance 1e-6); counts identical")
 PY
 rm -f "$a" "$b"
+
+say "instructions per tracking frame on aarch64 (qemu plugin tools/qemu-insn)"
+cargo build -q --release --manifest-path tools/qemu-insn/Cargo.toml
+models=(--model models/ellipse_cnn.onnx)
+# The int8 form of the shipped model, when the training environment is at hand ($PTZLOC_PYTHON).
+if [ -n "${PTZLOC_PYTHON:-}" ]; then
+  q=$(mktemp -d)
+  "$x86" synth --out "$q/calib" --count 200 --seed 5 -q
+  "$PTZLOC_PYTHON" models/train/export.py --from-onnx models/ellipse_cnn.onnx --calib "$q/calib" \
+    --out "$q/ellipse_cnn.int8.onnx" >/dev/null
+  models+=(--model "$q/ellipse_cnn.int8.onnx")
+fi
+"$x86" bench --insn-count "$bin" "${models[@]}" --frames 40 2>/dev/null
+if [ -n "${q:-}" ]; then rm -rf "$q"; fi
 
 say "Debian package"
 deb=$(packaging/build-deb.sh "$T")

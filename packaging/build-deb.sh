@@ -14,6 +14,8 @@ case "$target" in
   x86_64-unknown-linux-gnu) arch=amd64; strip_=strip ;;
   *) echo "build-deb.sh: no Debian architecture known for $target" >&2; exit 2 ;;
 esac
+# Built on the board itself: the native strip.
+[ "$arch" = arm64 ] && [ "$(uname -m)" = aarch64 ] && strip_=strip
 bin="target/$target/release/ptzloc"
 [ -x "$bin" ] || { echo "build-deb.sh: $bin missing: cargo build --release --features v4l2 --target $target" >&2; exit 66; }
 version=$(sed -n 's/^version = "\(.*\)"/\1/p' Cargo.toml | head -1)

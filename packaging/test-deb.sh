@@ -17,12 +17,13 @@ echo "test-deb: $deb ($arch, $(du -k "$deb" | cut -f1) KiB): $(grep -c '' <<<"$c
 echo "test-deb: depends: $(dpkg-deb --field "$deb" Depends); binary $(dpkg-deb --fsys-tarfile "$deb" | tar -xO ./usr/bin/ptzloc | wc -c | awk '{printf "%.1f MiB", $1/1048576}') stripped"
 
 root=$(mktemp -d)
-trap 'rm -rf "$root"' EXIT
+trap 'rm -rf "$root" "$root.dpkg.log"' EXIT
 mkdir -p "$root/var/lib/dpkg/updates" "$root/var/lib/dpkg/info"
 touch "$root/var/lib/dpkg/status" "$root/var/lib/dpkg/available"
+# The forced warnings (foreign architecture, libc6 not in the empty root) go to a log shown on failure.
 dpkgr() {
   dpkg --root="$root" --log=/dev/null --force-architecture --force-depends \
-       --force-script-chrootless --force-not-root "$@"
+       --force-script-chrootless --force-not-root "$@" 2>>"$root.dpkg.log" || { cat "$root.dpkg.log" >&2; return 1; }
 }
 dpkgr -i "$deb" >/dev/null
 dpkgr -s ptzloc | grep -q '^Status: install ok installed' || fail "not installed"

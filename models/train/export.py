@@ -205,15 +205,38 @@ def export(ckpt_path: Path, calib_dir: Path, out_dir: Path | None = None,
     return report
 
 
+def quantise_onnx(fp32: Path, calib_dir: Path, out: Path, calib_count: int = 200) -> dict:
+    """int8 QDQ from an fp32 ONNX file alone (no checkpoint): for comparing a shipped model's
+    int8 form on the target (`ptzloc bench --insn-count`). Reports int8 vs fp32 onnxruntime."""
+    size = onnx.load(str(fp32)).graph.input[0].type.tensor_type.shape.dim[2].dim_value
+    data = load_synth(calib_dir, size, limit=calib_count)
+    x = to_input(data.images).numpy()
+    ref = run_onnx(session(fp32), x)
+    quantise(fp32, out, x, "qdq")
+    got = run_onnx(session(out), x)
+    if got.shape != ref.shape or not np.isfinite(got).all():
+        raise ExportError(f"{out}: output shape {got.shape} or non-finite values")
+    return {"file": str(out), "input_size": size, "images": len(x), "vs_fp32": compare(ref, got)}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--ckpt", required=True, type=Path, help="checkpoint written by train.py")
+    p.add_argument("--from-onnx", type=Path, default=None,
+                   help="only quantise this fp32 ONNX file to int8 QDQ (written to --out FILE)")
+    p.add_argument("--ckpt", type=Path, help="checkpoint written by train.py")
     p.add_argument("--calib", required=True, type=Path, help="synth folder for calibration and checks")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: beside the checkpoint)")
     p.add_argument("--calib-count", type=int, default=200)
     p.add_argument("--format", nargs="+", default=["qdq", "qoperator"], choices=["qdq", "qoperator"],
                    help="int8 formats; the first is written as NAME.int8.onnx")
     a = p.parse_args(argv)
+    if a.from_onnx is not None:
+        if a.out is None:
+            p.error("--from-onnx needs --out FILE.int8.onnx")
+        print(json.dumps(quantise_onnx(a.from_onnx, a.calib, a.out, a.calib_count), indent=1))
+        return 0
+    if a.ckpt is None:
+        p.error("--ckpt is required (or --from-onnx)")
     rep = export(a.ckpt, a.calib, a.out, a.calib_count, tuple(a.format))
     print(json.dumps({"fp32": rep["fp32"]["vs_torch"]["max_abs"],
                       "int8": {k: v["vs_torch"] for k, v in rep["int8"].items()}}, indent=1))
