@@ -2,7 +2,7 @@
 # Builds the Debian package from a release build: the stripped binary, the model, the systemd unit,
 # the default configuration (a conffile), udev rules and the maintainer scripts.
 #
-#   packaging/build-deb.sh [TARGET]      (default aarch64-unknown-linux-gnu → ptzloc_<ver>_arm64.deb)
+#   [PROFILE=dist] packaging/build-deb.sh [TARGET]   (default aarch64-unknown-linux-gnu → ptzloc_<ver>_arm64.deb)
 #
 # Expects target/TARGET/release/ptzloc (`cargo build --release --features v4l2 --target TARGET`;
 # `.ci/aarch64.sh` builds it). Writes target/deb/ptzloc_<version>_<arch>.deb and prints its path.
@@ -16,8 +16,10 @@ case "$target" in
 esac
 # Built on the board itself: the native strip.
 [ "$arch" = arm64 ] && [ "$(uname -m)" = aarch64 ] && strip_=strip
-bin="target/$target/release/ptzloc"
-[ -x "$bin" ] || { echo "build-deb.sh: $bin missing: cargo build --release --features v4l2 --target $target" >&2; exit 66; }
+# PROFILE=dist packs the fat-LTO build (`cargo build --profile dist …`, 20.5 MiB instead of 23.7).
+profile=${PROFILE:-release}
+bin="target/$target/$profile/ptzloc"
+[ -x "$bin" ] || { echo "build-deb.sh: $bin missing: cargo build --profile $profile --features v4l2 --target $target" >&2; exit 66; }
 version=$(sed -n 's/^version = "\(.*\)"/\1/p' Cargo.toml | head -1)
 stage=$(mktemp -d)
 trap 'rm -rf "$stage"' EXIT
