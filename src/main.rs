@@ -53,6 +53,49 @@ enum Command {
     Run(RunArgs),
     /// Validate a configuration file and print what it resolves to (units in SI, paths absolute).
     CheckConfig(CheckConfigArgs),
+    /// Open a V4L2 capture device the way `run` does, grab frames, print the negotiated format and
+    /// the mean RGB of vertical bars (colour bars from a generator show wrong colours at once);
+    /// exits 1 when a frame or an asked-for test did not come (needs the `v4l2` build feature).
+    CaptureCheck(CaptureCheckArgs),
+}
+
+#[derive(clap::Args)]
+struct CaptureCheckArgs {
+    /// The capture device.
+    #[arg(long, value_name = "PATH", default_value = "/dev/video0")]
+    device: PathBuf,
+    /// YUYV | UYVY | NV12 | RGB3 | MJPG (default: the first the device offers).
+    #[arg(long, value_name = "FOURCC")]
+    format: Option<String>,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    #[arg(long, default_value_t = 30)]
+    fps: u32,
+    /// Frames to grab; the bars are measured on the last.
+    #[arg(long, default_value_t = 5)]
+    frames: usize,
+    /// Number of equal vertical bars to measure (8 for 75 % colour bars).
+    #[arg(long, default_value_t = 8)]
+    bars: u32,
+    /// Seconds to wait for the frames.
+    #[arg(long, default_value_t = 10.0)]
+    timeout: f64,
+    /// Then set the driver's "Percentage of Dropped Buffers" control (vivid) to 100 for 1.5 s:
+    /// the source must time out without reopening and deliver again afterwards.
+    #[arg(long)]
+    stall_test: bool,
+    /// Then press the driver's "Disconnect" control (vivid): the source must report the loss and
+    /// deliver frames again within --reopen-timeout once the device is back.
+    #[arg(long)]
+    unplug_test: bool,
+    /// Seconds from the disconnect to the reopened device's frames.
+    #[arg(long, default_value_t = 30.0)]
+    reopen_timeout: f64,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -404,6 +447,83 @@ fn main() -> ExitCode {
         Command::Ptz(a) => ptz_tool(a),
         Command::Run(a) => run_service(a, started),
         Command::CheckConfig(a) => check_config(a),
+        Command::CaptureCheck(a) => capture_check(a),
+    }
+}
+
+fn capture_check(a: CaptureCheckArgs) -> ExitCode {
+    use ptzloc::capture::convert::PixelFormat;
+    let format = match a.format.as_deref().map(|f| (f, PixelFormat::parse(f))) {
+        None => None,
+        Some((_, Some(f))) => Some(f),
+        Some((f, None)) => {
+            return fail(
+                EXIT_USAGE,
+                format!("--format {f:?}: expected YUYV, UYVY, NV12, RGB3 or MJPG"),
+            )
+        }
+    };
+    if !(a.timeout > 0.0 && a.reopen_timeout > 0.0) {
+        return fail(EXIT_USAGE, "--timeout, --reopen-timeout: positive seconds");
+    }
+    let o = ptzloc::capture::check::CheckOptions {
+        device: a.device,
+        format,
+        width: a.width,
+        height: a.height,
+        fps: a.fps,
+        frames: a.frames,
+        bars: a.bars,
+        timeout_s: a.timeout,
+        stall_test: a.stall_test,
+        unplug_test: a.unplug_test,
+        reopen_timeout_s: a.reopen_timeout,
+    };
+    #[cfg(feature = "v4l2")]
+    {
+        let r = ptzloc::capture::check::run(&o);
+        if a.json {
+            println!("{}", serde_json::to_string(&r).unwrap_or_default());
+        } else {
+            println!(
+                "{}: {} {}x{} stride {} at {:.1} fps ({}), {} frames in {:.2} s",
+                r.device,
+                r.format.as_deref().unwrap_or("-"),
+                r.width,
+                r.height,
+                r.stride,
+                r.fps,
+                r.matrix.as_deref().unwrap_or("-"),
+                r.frames,
+                r.seconds
+            );
+            for (i, b) in r.bars.iter().enumerate() {
+                println!("bar {i}: R {:5.1} G {:5.1} B {:5.1}", b[0], b[1], b[2]);
+            }
+            if let Some(s) = &r.stall {
+                println!("stall: {s:?}");
+            }
+            if let Some(u) = &r.unplug {
+                println!("unplug: {u:?}");
+            }
+            println!("status: {}", r.status);
+            for f in &r.failures {
+                println!("FAILED: {f}");
+            }
+        }
+        if r.failures.is_empty() {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(EXIT_FAILURE)
+        }
+    }
+    #[cfg(not(feature = "v4l2"))]
+    {
+        let _ = (o, a.json);
+        fail(
+            EXIT_FAILURE,
+            "this ptzloc was built without V4L2 support (cargo feature `v4l2`)",
+        )
     }
 }
 

@@ -1,6 +1,7 @@
 //! Frame sources: the trait the pipeline reads frames through, pixel-format conversion to RGB,
-//! replay of a recorded folder, and (cargo feature `v4l2`) live V4L2 capture.
+//! replay of a recorded folder, (cargo feature `v4l2`) live V4L2 capture, and `capture-check`.
 
+pub mod check;
 pub mod convert;
 pub mod files;
 #[cfg(feature = "v4l2")]
