@@ -106,6 +106,12 @@ impl Slot {
         }
         self.ready.notify_one();
     }
+    fn is_full(&self) -> bool {
+        self.frame
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_some()
+    }
     fn take(&self, timeout: Duration) -> Option<(Frame, Option<PtzPose>)> {
         let g = self.frame.lock().unwrap_or_else(|e| e.into_inner());
         let (mut g, _) = self
@@ -475,6 +481,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
 
     let (mut source, camera, emulator, (width, height, fps), limits, camera_name) =
         build_source(&cfg, clock.clone())?;
+    let replay = matches!(cfg.source, SourceConfig::Files { .. });
     let worker = match camera {
         Some(c) => {
             let limited = Limited::new(c, limits, clock.clone());
@@ -533,6 +540,14 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
                         Ok(Some(f)) => {
                             quiet_since = clock.now();
                             let pose = source.pose();
+                            // A replay hands over every frame (the pipeline sets the pace when it
+                            // is slower than the recording); a live source keeps only the newest.
+                            if replay {
+                                while slot.is_full() && !sh.stop.load(Ordering::Relaxed) {
+                                    health.beat("capture");
+                                    std::thread::sleep(Duration::from_millis(2));
+                                }
+                            }
                             slot.put(f, pose);
                             health.stage("capture").set_note("");
                         }
