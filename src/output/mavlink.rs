@@ -91,14 +91,7 @@ impl MavlinkSink {
         let (link, what) = match &c.link {
             MavlinkLink::Udp(a) => {
                 let what = format!("MAVLink to udp:{a}");
-                let bind: SocketAddr = if a.is_ipv4() {
-                    "0.0.0.0:0".parse().expect("literal")
-                } else {
-                    "[::]:0".parse().expect("literal")
-                };
-                let s = UdpSocket::bind(bind).map_err(|e| OutputError::io(&what, e))?;
-                s.set_nonblocking(true)
-                    .map_err(|e| OutputError::io(&what, e))?;
+                let s = super::udp_sender(*a, &what)?;
                 (Link::Udp(s, *a), what)
             }
             MavlinkLink::Serial { path, baud } => {

@@ -32,6 +32,23 @@ impl OutputError {
     }
 }
 
+/// A non-blocking UDP socket on an ephemeral port of `target`'s address family (UDP JSON and
+/// MAVLink send from one); `what` names the output in errors.
+pub fn udp_sender(
+    target: std::net::SocketAddr,
+    what: &str,
+) -> Result<std::net::UdpSocket, OutputError> {
+    let any: std::net::SocketAddr = if target.is_ipv4() {
+        (std::net::Ipv4Addr::UNSPECIFIED, 0).into()
+    } else {
+        (std::net::Ipv6Addr::UNSPECIFIED, 0).into()
+    };
+    let s = std::net::UdpSocket::bind(any).map_err(|e| OutputError::io(what, e))?;
+    s.set_nonblocking(true)
+        .map_err(|e| OutputError::io(what, e))?;
+    Ok(s)
+}
+
 /// The position in the vehicle's local frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LocalPosition {

@@ -13,16 +13,7 @@ pub struct UdpSink {
 
 impl UdpSink {
     pub fn open(target: SocketAddr) -> Result<Self, OutputError> {
-        let bind: SocketAddr = if target.is_ipv4() {
-            "0.0.0.0:0".parse().expect("literal")
-        } else {
-            "[::]:0".parse().expect("literal")
-        };
-        let socket =
-            UdpSocket::bind(bind).map_err(|e| OutputError::io(format!("UDP to {target}"), e))?;
-        socket
-            .set_nonblocking(true)
-            .map_err(|e| OutputError::io(format!("UDP to {target}"), e))?;
+        let socket = super::udp_sender(target, &format!("UDP to {target}"))?;
         Ok(UdpSink {
             socket,
             target,

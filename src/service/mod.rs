@@ -597,12 +597,14 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
         std::thread::Builder::new()
             .name("pipeline".into())
             .spawn(move || {
-                if cfg.camera.stop_at_start {
-                    for c in controller.start() {
-                        if let Some(w) = &worker {
-                            w.submit(c);
-                        }
+                // A replay has no camera: its commands go nowhere.
+                let submit = |cmds: Vec<crate::ptz::PtzCommand>| {
+                    if let Some(w) = &worker {
+                        cmds.into_iter().for_each(|c| w.submit(c));
                     }
+                };
+                if cfg.camera.stop_at_start {
+                    submit(controller.start());
                 }
                 let beat_all = |h: &Health| {
                     for s in ["detect", "control", "estimate"] {
@@ -660,11 +662,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
                     health.beat("detect");
 
                     maybe_hang(&cfg, "control", clock.as_ref(), &mut hung[1], &sh.stop);
-                    for c in controller.update(frame.t_s, detection.as_ref(), &pose, dt) {
-                        if let Some(w) = &worker {
-                            w.submit(c);
-                        }
-                    }
+                    submit(controller.update(frame.t_s, detection.as_ref(), &pose, dt));
                     health.beat("control");
                     let mode = controller.mode();
                     if mode == Mode::Track && last_mode == Mode::Search {
@@ -709,11 +707,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
                     }
                 }
                 // Rate commands are never left running.
-                for c in controller.stop() {
-                    if let Some(w) = &worker {
-                        w.submit(c);
-                    }
-                }
+                submit(controller.stop());
             })
             .map_err(|e| ServiceError::Start(format!("pipeline thread: {e}")))?
     };

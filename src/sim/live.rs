@@ -12,7 +12,7 @@ use super::scenario::Scenario;
 use crate::capture::{CaptureError, FrameSource};
 use crate::clock::Clock;
 use crate::config::SimFaults;
-use crate::geometry::{self, CameraView};
+use crate::geometry::CameraView;
 use crate::ptz::virtual_ptz::{PtzFaults, VirtualPtz, VirtualPtzParams};
 use crate::ptz::ZoomTable;
 use crate::types::Frame;
@@ -54,11 +54,10 @@ impl LiveSim {
         zoom: ZoomTable,
         clock: Arc<dyn Clock>,
     ) -> Self {
-        let start = scenario.trajectory.position(scenario.trajectory.start_s());
-        let (az0, el0) = geometry::direction_to_az_el(start);
+        let (initial_pan_rad, initial_tilt_rad) = scenario.installer_aim();
         let params = VirtualPtzParams {
-            initial_pan_rad: az0 + 3f64.to_radians(),
-            initial_tilt_rad: el0 - 2f64.to_radians(),
+            initial_pan_rad,
+            initial_tilt_rad,
             zoom_table: zoom,
             ..VirtualPtzParams::default()
         };

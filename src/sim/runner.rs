@@ -16,7 +16,7 @@ use crate::detect::Detector;
 use crate::estimate::localiser::{
     DirectionModel, Estimate, HfovSource, Localiser, LocaliserParams, RangeFilter,
 };
-use crate::geometry::{self, CameraView, Vec3};
+use crate::geometry::{CameraView, Vec3};
 use crate::ptz::emulator::{EmulatedProtocol, Emulator, EmulatorConfig};
 use crate::ptz::limiter::{Limited, Limits};
 use crate::ptz::virtual_ptz::{PtzFaults, VirtualPtz, VirtualPtzParams};
@@ -264,11 +264,8 @@ pub fn run(
     let t0 = scenario.trajectory.start_s();
     let clock = ManualClock::new(0.0);
     // The installer aims the camera at the take-off point, zoomed out; a few degrees off.
-    let start = scenario.trajectory.position(t0);
-    let (az0, el0) = geometry::direction_to_az_el(start);
     let mut ptz_params = o.ptz.clone();
-    ptz_params.initial_pan_rad = az0 + 3f64.to_radians();
-    ptz_params.initial_tilt_rad = el0 - 2f64.to_radians();
+    (ptz_params.initial_pan_rad, ptz_params.initial_tilt_rad) = scenario.installer_aim();
     let zoom_table: ZoomTable = ptz_params.zoom_table.clone();
     let limits = Limits {
         pan_rad: ptz_params.pan_limits_rad,

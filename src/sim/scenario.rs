@@ -141,6 +141,14 @@ pub struct Scenario {
 pub const SCENARIOS: [&str; 4] = ["s-path", "indoor-square", "indoor-dark", "outdoor-square"];
 
 impl Scenario {
+    /// Where the installer leaves the camera before a run: aimed at the take-off point, a few
+    /// degrees off (pan, tilt in radians, our signs).
+    pub fn installer_aim(&self) -> (f64, f64) {
+        let start = self.trajectory.position(self.trajectory.start_s());
+        let (az0, el0) = crate::geometry::direction_to_az_el(start);
+        (az0 + 3f64.to_radians(), el0 - 2f64.to_radians())
+    }
+
     /// One of the built-in scenarios of §IV. `seed` varies the manual-flight wobble.
     pub fn builtin(name: &str, seed: u64) -> Result<Self, ScenarioError> {
         let (backdrop, lighting, trajectory) = match name {
