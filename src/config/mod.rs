@@ -138,6 +138,24 @@ pub struct CameraConfig {
     pub position_age_s: f64,
     /// Stop the camera and zoom out at start.
     pub stop_at_start: bool,
+    /// Between position replies, follow the commands sent through the head's response below.
+    pub dead_reckoning: bool,
+    /// From a command's transaction to the head acting on it.
+    pub latency_s: f64,
+    pub accel_deg_s2: f64,
+    pub zoom_time_per_state_s: f64,
+}
+
+impl CameraConfig {
+    /// The head's response for the PTZ worker's dead reckoning (None: switched off).
+    pub fn head_model(&self) -> Option<crate::ptz::HeadModel> {
+        self.dead_reckoning.then(|| crate::ptz::HeadModel {
+            latency_s: self.latency_s,
+            accel_rad_s2: self.accel_deg_s2.to_radians(),
+            zoom_states_per_s: 1.0 / self.zoom_time_per_state_s,
+            ..crate::ptz::HeadModel::default()
+        })
+    }
 }
 
 /// The filter that feeds the outputs, and its parameters.

@@ -67,6 +67,10 @@ pub struct RawCamera {
     pub poll_interval_s: Option<f64>,
     pub position_age_s: Option<f64>,
     pub stop_at_start: Option<bool>,
+    pub dead_reckoning: Option<bool>,
+    pub latency_s: Option<f64>,
+    pub accel_deg_s2: Option<f64>,
+    pub zoom_time_per_state_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -428,6 +432,28 @@ impl RawConfig {
                 "0 to 1 s",
             )?,
             stop_at_start: c.stop_at_start.unwrap_or(true),
+            dead_reckoning: c.dead_reckoning.unwrap_or(true),
+            latency_s: range(
+                "camera",
+                "latency_s",
+                c.latency_s.unwrap_or(0.13),
+                |v| (0.0..=2.0).contains(&v),
+                "0 to 2 s",
+            )?,
+            accel_deg_s2: range(
+                "camera",
+                "accel_deg_s2",
+                c.accel_deg_s2.unwrap_or(150.0),
+                |v| v > 0.0 && v <= 100_000.0,
+                "above 0 and at most 100000 °/s²",
+            )?,
+            zoom_time_per_state_s: range(
+                "camera",
+                "zoom_time_per_state_s",
+                c.zoom_time_per_state_s.unwrap_or(0.35),
+                |v| v > 0.0 && v <= 30.0,
+                "above 0 and at most 30 s",
+            )?,
         };
 
         let marker_diameter_m = range(

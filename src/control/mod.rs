@@ -1,7 +1,7 @@
 //! Active PTZ control (§III-E): where to look for the marker in the next frame (the ROI, or the
 //! sliding-window search when it is lost), the zoom rule and the pan/tilt rule.
 
-use crate::geometry::{CameraView, Vec3};
+use crate::geometry::{az_el_to_direction, direction_to_az_el, wrap_pi, CameraView, Vec3};
 use crate::ptz::{PtzCommand, ZoomTable};
 use crate::types::{Detection, PtzPose, Roi};
 use serde::{Deserialize, Serialize};
@@ -45,6 +45,15 @@ pub struct ControllerParams {
     /// Largest |tilt| at which pan is still commanded at full gain; above it pan is scaled down
     /// because near 90° pan is ill-conditioned (DESIGN: limit it).
     pub pan_tilt_limit_deg: f64,
+    /// Add the marker's own angular velocity, measured from the last detections, to the rate of
+    /// Eq. (3), so a moving marker is followed without the proportional rule's lag (the paper has
+    /// no such term).
+    pub feedforward: bool,
+    /// Time constant of that velocity's smoothing.
+    pub velocity_smoothing_s: f64,
+    /// After a loss, steer towards where the marker's last motion carries it for this long
+    /// (0: stop at once, as the paper does); the zoom still steps out meanwhile.
+    pub search_follow_s: f64,
 }
 
 impl Default for ControllerParams {
@@ -61,6 +70,9 @@ impl Default for ControllerParams {
             search_zoom_out_interval_s: 1.0,
             zoom_in_margin: 0.6,
             pan_tilt_limit_deg: 80.0,
+            feedforward: true,
+            velocity_smoothing_s: 0.3,
+            search_follow_s: 3.0,
         }
     }
 }
@@ -125,6 +137,18 @@ impl ControllerParams {
             self.lost_after_s,
             self.lost_after_s >= 0.0,
             "0 s or more",
+        )?;
+        check(
+            "velocity_smoothing_s",
+            self.velocity_smoothing_s,
+            self.velocity_smoothing_s > 0.0 && self.velocity_smoothing_s <= 10.0,
+            "above 0 and at most 10 s",
+        )?;
+        check(
+            "search_follow_s",
+            self.search_follow_s,
+            (0.0..=30.0).contains(&self.search_follow_s),
+            "0 to 30 s",
         )?;
         Ok(())
     }
@@ -209,6 +233,10 @@ pub struct Controller {
     mode: Mode,
     /// Base-frame direction of the last detection and its time.
     last_seen: Option<(Vec3, f64)>,
+    /// The marker's smoothed angular velocity (azimuth, elevation rates, rad/s) while tracked.
+    velocity: Option<(f64, f64)>,
+    /// Shortest time between two motion commands reaching the camera (0: every frame).
+    command_period_s: f64,
     last_zoom_check: f64,
     zoom_state: u8,
     last_rates: Option<(f64, f64)>,
@@ -230,11 +258,24 @@ impl Controller {
             height,
             mode: Mode::Search,
             last_seen: None,
+            velocity: None,
+            command_period_s: 0.0,
             last_zoom_check: f64::NEG_INFINITY,
             zoom_state: 0,
             last_rates: None,
             started: false,
         })
+    }
+
+    /// Tells the controller how often a motion command can reach the camera (the PTZ worker's
+    /// [`command_period_s`](crate::ptz::worker::command_period_s)): a rate runs until the next
+    /// one lands, so Eq. (3)'s step is the longer of the frame period and this.
+    pub fn set_command_period(&mut self, seconds: f64) {
+        self.command_period_s = if seconds.is_finite() {
+            seconds.max(0.0)
+        } else {
+            0.0
+        };
     }
 
     pub fn mode(&self) -> Mode {
@@ -255,13 +296,26 @@ impl Controller {
         }
     }
 
-    /// Where to run the detector on a frame taken at `pose`: one ROI around where the last
-    /// detection's direction falls now (so the ROI follows the camera's own motion), or every
-    /// sliding window while searching.
-    pub fn plan(&self, pose: &PtzPose) -> Vec<Roi> {
+    /// The marker's direction at time `t`: the last detection's, carried on by its measured
+    /// angular velocity for at most `horizon_s`.
+    fn predicted_direction(&self, t: f64, horizon_s: f64) -> Option<Vec3> {
+        let (dir, ts) = self.last_seen?;
+        let Some((w_az, w_el)) = self.velocity.filter(|_| self.params.feedforward) else {
+            return Some(dir);
+        };
+        let dt = (t - ts).clamp(0.0, horizon_s);
+        let (az, el) = direction_to_az_el(dir);
+        let el = (el + w_el * dt).clamp(-1.5, 1.5);
+        Some(az_el_to_direction(az + w_az * dt, el))
+    }
+
+    /// Where to run the detector on a frame exposed at `t` at `pose`: one ROI around where the
+    /// marker's direction falls now (so the ROI follows the camera's motion and the marker's),
+    /// or every sliding window while searching.
+    pub fn plan(&self, t: f64, pose: &PtzPose) -> Vec<Roi> {
         let p = &self.params;
         if self.mode == Mode::Track {
-            if let Some((dir, _)) = self.last_seen {
+            if let Some(dir) = self.predicted_direction(t, p.lost_after_s) {
                 if let Some((u, v, _)) = self.view(pose).project(dir) {
                     if u.is_finite() && v.is_finite() {
                         let u = u.clamp(0.0, self.width as f64);
@@ -288,6 +342,62 @@ impl Controller {
         vec![PtzCommand::Stop]
     }
 
+    /// Updates the smoothed angular velocity with a detection's direction at `t`.
+    fn track_velocity(&mut self, dir: Vec3, t: f64) {
+        let Some((prev, tp)) = self.last_seen else {
+            return;
+        };
+        let dt = t - tp;
+        if dt.is_nan()
+            || dt <= 1e-6
+            || dt > self.params.lost_after_s.max(0.2)
+            || self.mode != Mode::Track
+        {
+            // A first sighting or one after a gap: no rate from it; start again from rest.
+            self.velocity = Some((0.0, 0.0));
+            return;
+        }
+        let (az0, el0) = direction_to_az_el(prev);
+        let (az1, el1) = direction_to_az_el(dir);
+        let w = (wrap_pi(az1 - az0) / dt, (el1 - el0) / dt);
+        let k = 1.0 - (-dt / self.params.velocity_smoothing_s).exp();
+        let (va, ve) = self.velocity.unwrap_or((0.0, 0.0));
+        self.velocity = Some((va + k * (w.0 - va), ve + k * (w.1 - ve)));
+    }
+
+    /// The feed-forward rates (the marker's own angular motion), zero when switched off.
+    fn feedforward(&self) -> (f64, f64) {
+        match self.velocity {
+            Some(v) if self.params.feedforward => v,
+            _ => (0.0, 0.0),
+        }
+    }
+
+    /// Near the zenith a small offset asks for a large pan: damp it.
+    fn damp_pan(&self, pan_rate: f64, pose: &PtzPose) -> f64 {
+        let lim = self.params.pan_tilt_limit_deg.to_radians();
+        if pose.tilt_rad.abs() > lim {
+            pan_rate * pose.tilt_rad.cos() / lim.cos()
+        } else {
+            pan_rate
+        }
+    }
+
+    /// Queues a rate command unless it equals the last one.
+    fn set_rates(&mut self, cmds: &mut Vec<PtzCommand>, pan_rate: f64, tilt_rate: f64) {
+        if self.last_rates != Some((pan_rate, tilt_rate)) {
+            cmds.push(if pan_rate == 0.0 && tilt_rate == 0.0 {
+                PtzCommand::Stop
+            } else {
+                PtzCommand::PanTiltRate {
+                    pan_rad_s: pan_rate,
+                    tilt_rad_s: tilt_rate,
+                }
+            });
+            self.last_rates = Some((pan_rate, tilt_rate));
+        }
+    }
+
     /// Updates with a frame's outcome (detection in full-frame pixels, the frame's pose and time)
     /// and returns the commands to send.
     pub fn update(
@@ -303,32 +413,24 @@ impl Controller {
         }
         let p = self.params;
         let view = self.view(pose);
+        // A rate runs until the next one reaches the camera.
+        let step_s = frame_period_s.max(self.command_period_s);
         match detection {
             Some(det) => {
                 let e = det.ellipse;
-                self.last_seen = Some((view.pixel_ray(e.u, e.v), t));
+                let dir = view.pixel_ray(e.u, e.v);
+                self.track_velocity(dir, t);
+                self.last_seen = Some((dir, t));
                 if self.mode == Mode::Search {
                     // Reacquired: size checks restart from now so the zoom does not jump at once.
                     self.last_zoom_check = t;
                 }
                 self.mode = Mode::Track;
                 let (tp, tt) = view.offset_angles(e.u, e.v);
-                let (mut pan_rate, tilt_rate) = pan_tilt_rates(tp, tt, frame_period_s, &p);
-                if pose.tilt_rad.abs() > p.pan_tilt_limit_deg.to_radians() {
-                    // Near the zenith a small image offset asks for a large pan: damp it.
-                    pan_rate *= pose.tilt_rad.cos() / p.pan_tilt_limit_deg.to_radians().cos();
-                }
-                if self.last_rates != Some((pan_rate, tilt_rate)) {
-                    cmds.push(if pan_rate == 0.0 && tilt_rate == 0.0 {
-                        PtzCommand::Stop
-                    } else {
-                        PtzCommand::PanTiltRate {
-                            pan_rad_s: pan_rate,
-                            tilt_rad_s: tilt_rate,
-                        }
-                    });
-                    self.last_rates = Some((pan_rate, tilt_rate));
-                }
+                let (pan_rate, tilt_rate) = pan_tilt_rates(tp, tt, step_s, &p);
+                let (fa, fe) = self.feedforward();
+                let pan_rate = self.damp_pan(pan_rate + fa, pose);
+                self.set_rates(&mut cmds, pan_rate, tilt_rate + fe);
                 if t - self.last_zoom_check >= p.zoom_interval_s {
                     self.last_zoom_check = t;
                     let step = zoom_step(e.diameter(), p.roi_px as f64, &p);
@@ -360,10 +462,21 @@ impl Controller {
                     self.last_zoom_check = t;
                 }
                 if self.mode == Mode::Search || since > p.lost_after_s {
-                    if self.last_rates != Some((0.0, 0.0)) {
-                        cmds.push(PtzCommand::Stop);
-                        self.last_rates = Some((0.0, 0.0));
-                    }
+                    // Lost: follow where the marker's last motion carries it for a while, else
+                    // stop; zoom out a state at a time meanwhile.
+                    let (pan_rate, tilt_rate) = match self.predicted_direction(t, p.search_follow_s)
+                    {
+                        Some(dir) if p.feedforward && since <= p.search_follow_s => {
+                            let (az, el) = direction_to_az_el(dir);
+                            let (fa, fe) = self.feedforward();
+                            let off_p = wrap_pi(az - pose.pan_rad);
+                            let off_t = el - pose.tilt_rad;
+                            let (rp, rt) = pan_tilt_rates(off_p, off_t, step_s, &p);
+                            (self.damp_pan(rp + fa, pose), rt + fe)
+                        }
+                        _ => (0.0, 0.0),
+                    };
+                    self.set_rates(&mut cmds, pan_rate, tilt_rate);
                     if self.zoom_state > 0
                         && t - self.last_zoom_check >= p.search_zoom_out_interval_s
                     {
@@ -373,10 +486,12 @@ impl Controller {
                             state: self.zoom_state,
                         });
                     }
-                } else if self.last_rates.is_some_and(|(a, b)| a != 0.0 || b != 0.0) {
-                    // A missed frame while tracking: do not keep turning on an old error.
-                    cmds.push(PtzCommand::Stop);
-                    self.last_rates = Some((0.0, 0.0));
+                } else {
+                    // A missed frame while tracking: do not keep turning on an old error, but
+                    // keep up with the marker's own motion.
+                    let (fa, fe) = self.feedforward();
+                    let pan_rate = self.damp_pan(fa, pose);
+                    self.set_rates(&mut cmds, pan_rate, fe);
                 }
             }
         }
@@ -502,33 +617,135 @@ mod tests {
     }
 
     #[test]
-    fn loss_stops_and_searches_then_zooms_out() {
+    fn loss_follows_the_last_motion_then_stops_and_zooms_out() {
         let mut c = ctl();
         let mut t = 0.0;
+        // The marker drifts left across the image at 40 px per frame, the camera holding still.
+        let mut u = 1400.0;
         for _ in 0..40 {
+            c.update(t, Some(&det(u, 540.0, 20.0)), &pose(c.zoom_state()), 0.08);
+            t += 0.08;
+            u -= 40.0 * 0.25;
+        }
+        assert_eq!(c.mode(), Mode::Track);
+        assert!(c.zoom_state() > 0);
+        assert_eq!(c.plan(t, &pose(c.zoom_state())).len(), 1);
+        let z0 = c.zoom_state();
+        let t_lost = t;
+        let (mut left_while_following, mut stopped_at) = (false, None);
+        for _ in 0..60 {
+            for cmd in c.update(t, None, &pose(c.zoom_state()), 0.08) {
+                match cmd {
+                    // Leftward image motion is a positive pan (our signs).
+                    PtzCommand::PanTiltRate { pan_rad_s, .. } if t - t_lost < 2.5 => {
+                        left_while_following |= pan_rad_s > 0.0
+                    }
+                    PtzCommand::Stop => stopped_at = stopped_at.or(Some(t - t_lost)),
+                    _ => {}
+                }
+            }
+            t += 0.08;
+        }
+        assert!(
+            left_while_following,
+            "the search follows the marker's motion"
+        );
+        let stopped = stopped_at.expect("the search stops after search_follow_s");
+        let follow = ControllerParams::default().search_follow_s;
+        assert!(
+            stopped > follow - 0.2 && stopped < follow + 0.6,
+            "stopped after {stopped} s"
+        );
+        assert_eq!(c.mode(), Mode::Search);
+        assert!(c.zoom_state() < z0);
+        assert_eq!(c.plan(t, &pose(c.zoom_state())).len(), 15);
+    }
+
+    #[test]
+    fn without_feedforward_a_loss_stops_at_once() {
+        let p = ControllerParams {
+            feedforward: false,
+            ..ControllerParams::default()
+        };
+        let mut c = Controller::new(p, ZoomTable::paper(), 1920, 1080).unwrap();
+        let mut t = 0.0;
+        for k in 0..20 {
             c.update(
                 t,
-                Some(&det(1200.0, 540.0, 20.0)),
-                &pose(c.zoom_state()),
+                Some(&det(1400.0 - 10.0 * k as f64, 540.0, 20.0)),
+                &pose(0),
                 0.08,
             );
             t += 0.08;
         }
-        assert_eq!(c.mode(), Mode::Track);
-        assert!(c.zoom_state() > 0);
-        assert_eq!(c.plan(&pose(c.zoom_state())).len(), 1);
-        let z0 = c.zoom_state();
-        let mut saw_stop = false;
-        for _ in 0..40 {
-            for cmd in c.update(t, None, &pose(c.zoom_state()), 0.08) {
-                saw_stop |= cmd == PtzCommand::Stop;
+        let mut first = None;
+        for _ in 0..10 {
+            let cmds = c.update(t, None, &pose(0), 0.08);
+            if first.is_none() && !cmds.is_empty() {
+                first = Some(cmds);
             }
             t += 0.08;
         }
-        assert!(saw_stop);
-        assert_eq!(c.mode(), Mode::Search);
-        assert!(c.zoom_state() < z0);
-        assert_eq!(c.plan(&pose(c.zoom_state())).len(), 15);
+        assert_eq!(first, Some(vec![PtzCommand::Stop]));
+    }
+
+    #[test]
+    fn feedforward_removes_the_proportional_lag() {
+        // A marker moving at a constant angular rate, followed by an ideal head that turns at the
+        // commanded rate: the steady-state offset is ω·s·T without feedforward, near 0 with it.
+        let lag = |feedforward: bool| {
+            let p = ControllerParams {
+                feedforward,
+                dead_band_deg: 0.0,
+                ..ControllerParams::default()
+            };
+            let mut c = Controller::new(p, ZoomTable::paper(), 1920, 1080).unwrap();
+            let (w, dt) = (0.1_f64, 0.08);
+            let (mut pan, mut rate, mut off) = (0.0_f64, 0.0_f64, 0.0);
+            for k in 0..150 {
+                let t = k as f64 * dt;
+                let pz = PtzPose {
+                    pan_rad: pan,
+                    tilt_rad: 0.0,
+                    zoom_state: 0,
+                    zoom_pos: 0.0,
+                };
+                off = w * t - pan;
+                let view = c.view(&pz);
+                let (u, v, _) = view.project(az_el_to_direction(w * t, 0.0)).unwrap();
+                for cmd in c.update(t, Some(&det(u, v, 20.0)), &pz, dt) {
+                    match cmd {
+                        PtzCommand::PanTiltRate { pan_rad_s, .. } => rate = pan_rad_s,
+                        PtzCommand::Stop => rate = 0.0,
+                        _ => {}
+                    }
+                }
+                pan += rate * dt;
+            }
+            off
+        };
+        let (without, with) = (lag(false), lag(true));
+        let expect = 0.1 * 4.0 * 0.08;
+        assert!((without - expect).abs() < 0.2 * expect, "P only: {without}");
+        assert!(with.abs() < 0.15 * expect, "with feedforward: {with}");
+    }
+
+    #[test]
+    fn the_command_period_lengthens_the_step() {
+        let mut a = ctl();
+        let mut b = ctl();
+        b.set_command_period(0.26);
+        let rate = |c: &mut Controller| {
+            c.update(0.0, Some(&det(1500.0, 540.0, 20.0)), &pose(0), 0.08)
+                .into_iter()
+                .find_map(|c| match c {
+                    PtzCommand::PanTiltRate { pan_rad_s, .. } => Some(pan_rad_s),
+                    _ => None,
+                })
+                .unwrap()
+        };
+        let (ra, rb) = (rate(&mut a), rate(&mut b));
+        assert!((ra / rb - 0.26 / 0.08).abs() < 1e-9, "{ra} {rb}");
     }
 
     #[test]
@@ -541,7 +758,7 @@ mod tests {
             pan_rad: 5f64.to_radians(),
             ..p0
         };
-        let roi = c.plan(&p1)[0];
+        let roi = c.plan(0.0, &p1)[0];
         let cx = roi.x as f64 + roi.w as f64 / 2.0;
         let f = crate::geometry::focal_px(54f64.to_radians(), 1920.0);
         assert!(

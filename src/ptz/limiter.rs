@@ -3,7 +3,7 @@
 //! margin of it), the largest rate, the change of rate per second (slew), and the pan rate near
 //! the zenith, where a small offset in the image asks for a large pan (DESIGN: limit it there).
 
-use super::{PtzCamera, PtzCommand, PtzError, PtzReport};
+use super::{Motion, PtzCamera, PtzCommand, PtzError, PtzReport};
 use crate::clock::Clock;
 use std::sync::Arc;
 
@@ -147,6 +147,10 @@ impl<C: PtzCamera> PtzCamera for Limited<C> {
 
     fn protocol(&self) -> &'static str {
         self.inner.protocol()
+    }
+
+    fn motion_of(&self, cmd: &PtzCommand) -> Motion {
+        self.inner.motion_of(&self.limit(*cmd, self.clock.now()))
     }
 }
 

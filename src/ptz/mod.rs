@@ -95,6 +95,36 @@ impl PtzReport {
     }
 }
 
+/// What a command that went out set the head doing, for dead reckoning between replies.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Motion {
+    /// Pan/tilt at these rates (rad/s) until the next command.
+    Rate(f64, f64),
+    /// Pan/tilt doing something the model does not follow (an absolute move).
+    Unknown,
+    /// Zoom towards this position (units of zoom states).
+    ZoomTo(f64),
+    /// Zoom doing something the model does not follow (a continuous drive).
+    ZoomUnknown,
+}
+
+impl Motion {
+    /// The motion `cmd` asks for, with rates as given.
+    pub fn of(cmd: &PtzCommand) -> Motion {
+        match *cmd {
+            PtzCommand::PanTiltRate {
+                pan_rad_s,
+                tilt_rad_s,
+            } => Motion::Rate(pan_rad_s, tilt_rad_s),
+            PtzCommand::Stop => Motion::Rate(0.0, 0.0),
+            PtzCommand::PanTiltAbsolute { .. } => Motion::Unknown,
+            PtzCommand::Zoom { state } => Motion::ZoomTo(state as f64),
+            PtzCommand::ZoomTo { zoom_pos } => Motion::ZoomTo(zoom_pos),
+            PtzCommand::ZoomDrive { .. } => Motion::ZoomUnknown,
+        }
+    }
+}
+
 /// A pan/tilt/zoom camera. Real ones speak a protocol; the simulated one models latency and limits.
 pub trait PtzCamera: Send {
     /// Sends a command. It takes effect after the camera's latency; this call does not wait for it.
@@ -114,6 +144,11 @@ pub trait PtzCamera: Send {
     fn protocol(&self) -> &'static str {
         "virtual"
     }
+    /// What the head does once `cmd` takes effect, with rates as the protocol encodes them
+    /// (speed codes are coarse).
+    fn motion_of(&self, cmd: &PtzCommand) -> Motion {
+        Motion::of(cmd)
+    }
 }
 
 impl PtzCamera for Box<dyn PtzCamera> {
@@ -131,6 +166,9 @@ impl PtzCamera for Box<dyn PtzCamera> {
     }
     fn protocol(&self) -> &'static str {
         (**self).protocol()
+    }
+    fn motion_of(&self, cmd: &PtzCommand) -> Motion {
+        (**self).motion_of(cmd)
     }
 }
 
@@ -216,15 +254,67 @@ pub fn interpolate_pose(
     })
 }
 
+/// How the head answers commands, for dead reckoning between position replies: the camera's
+/// calibration, like its position age (AW-HE40-like defaults, the simulator's head).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeadModel {
+    /// From a command's transaction to the head acting on it (§III-E: about 130 ms).
+    pub latency_s: f64,
+    /// Pan/tilt acceleration, rad/s².
+    pub accel_rad_s2: f64,
+    /// Zoom speed, zoom states per second.
+    pub zoom_states_per_s: f64,
+    /// Longest time past the newest reply that the model carries the pose on.
+    pub max_horizon_s: f64,
+}
+
+impl Default for HeadModel {
+    fn default() -> Self {
+        HeadModel {
+            latency_s: 0.13,
+            accel_rad_s2: 150f64.to_radians(),
+            zoom_states_per_s: 1.0 / 0.35,
+            max_horizon_s: 1.0,
+        }
+    }
+}
+
+/// ∫₀^τ of a rate that ramps from `v0` to `v1` at `accel`, and the rate at τ.
+fn ramp(v0: f64, v1: f64, accel: f64, tau: f64) -> (f64, f64) {
+    let dv = v1 - v0;
+    let d = if accel.is_finite() && accel > 0.0 {
+        dv.abs() / accel
+    } else {
+        0.0
+    };
+    let sg = dv.signum() * accel;
+    if tau <= d {
+        (v0 * tau + 0.5 * sg * tau * tau, v0 + sg * tau)
+    } else {
+        (v0 * d + 0.5 * sg * d * d + v1 * (tau - d), v1)
+    }
+}
+
 /// Recent position replies, for the pose at a frame's exposure time (DESIGN: never the pose read
 /// later). Keeps a few seconds; pan/tilt and zoom are interpolated from the replies that measured
-/// them; pan/tilt is extrapolated from the last two replies for at most `max_extrapolation_s`.
+/// them. Past the newest reply (and between two replies, as a correction that still meets both)
+/// the pose follows the commands that went out through a [`HeadModel`], when one is set and
+/// the motion is one it follows; otherwise pan/tilt is extrapolated from the last two replies
+/// for at most `max_extrapolation_s` and the zoom holds.
 #[derive(Debug, Clone)]
 pub struct PoseHistory {
     pan_tilt: std::collections::VecDeque<PtzReport>,
     zoom: std::collections::VecDeque<PtzReport>,
     keep_s: f64,
     max_extrapolation_s: f64,
+    model: Option<HeadModel>,
+    /// (time the head acts on it, pan rate, tilt rate); NaN rates: a motion the model cannot
+    /// follow.
+    rates: std::collections::VecDeque<(f64, f64, f64)>,
+    /// (time the zoom starts moving, target position); NaN: not followed.
+    zoom_targets: std::collections::VecDeque<(f64, f64)>,
+    /// Entries were dropped, so the rate before the first kept one is unknown.
+    rates_trimmed: bool,
 }
 
 fn push_bounded(q: &mut std::collections::VecDeque<PtzReport>, r: PtzReport, keep_s: f64) {
@@ -244,7 +334,17 @@ impl PoseHistory {
             zoom: std::collections::VecDeque::new(),
             keep_s,
             max_extrapolation_s,
+            model: None,
+            rates: std::collections::VecDeque::new(),
+            zoom_targets: std::collections::VecDeque::new(),
+            rates_trimmed: false,
         }
+    }
+
+    /// Follows the commands through `model` from now on.
+    pub fn with_model(mut self, model: Option<HeadModel>) -> Self {
+        self.model = model;
+        self
     }
 
     /// Adds a reply; replies older than the newest one of their kind are ignored.
@@ -254,6 +354,29 @@ impl PoseHistory {
         }
         if r.has_zoom {
             push_bounded(&mut self.zoom, r, self.keep_s);
+        }
+    }
+
+    /// Records a command that went out at `t_sent`.
+    pub fn push_motion(&mut self, t_sent: f64, m: Motion) {
+        let Some(model) = self.model else {
+            return;
+        };
+        let t = t_sent + model.latency_s;
+        let keep_from = t - self.keep_s - model.max_horizon_s;
+        match m {
+            Motion::Rate(p, q) => self.rates.push_back((t, p, q)),
+            Motion::Unknown => self.rates.push_back((t, f64::NAN, f64::NAN)),
+            Motion::ZoomTo(z) => self.zoom_targets.push_back((t, z)),
+            Motion::ZoomUnknown => self.zoom_targets.push_back((t, f64::NAN)),
+        }
+        // Keep one entry from before the window: it gives the rate the window starts with.
+        while self.rates.len() > 1 && self.rates[1].0 < keep_from {
+            self.rates.pop_front();
+            self.rates_trimmed = true;
+        }
+        while self.zoom_targets.len() > 1 && self.zoom_targets[1].0 < keep_from {
+            self.zoom_targets.pop_front();
         }
     }
 
@@ -275,28 +398,147 @@ impl PoseHistory {
     /// The pose at time `t`.
     pub fn at(&self, t: f64) -> Option<crate::types::PtzPose> {
         let mut pose = self.pan_tilt_at(t)?;
-        if let Some(z) = self.zoom_at(t) {
-            pose.zoom_pos = z.zoom_pos;
-            pose.zoom_state = z.zoom_state;
+        if let Some((zoom_pos, zoom_state)) = self.zoom_at(t) {
+            pose.zoom_pos = zoom_pos;
+            pose.zoom_state = zoom_state;
         }
         Some(pose)
     }
 
-    fn zoom_at(&self, t: f64) -> Option<crate::types::PtzPose> {
-        interpolate_pose(&self.zoom, t)
+    /// The pan and tilt the commanded rates add over [a, b], or `None` where the model does not
+    /// know them.
+    fn rate_integral(&self, a: f64, b: f64) -> Option<(f64, f64)> {
+        let m = self.model?;
+        if b <= a {
+            return Some((0.0, 0.0));
+        }
+        if self.rates_trimmed && self.rates.front().is_none_or(|r| a < r.0) {
+            return None;
+        }
+        let acc = m.accel_rad_s2;
+        let (mut sum_p, mut sum_t) = (0.0, 0.0);
+        // Segment [start, end) ramps from the rate `v` it starts with towards `target`; before
+        // the first command the head is at rest (the controller's first command is a stop).
+        let (mut start, mut v, mut target) = (f64::NEG_INFINITY, (0.0, 0.0), (0.0_f64, 0.0_f64));
+        let n = self.rates.len();
+        for i in 0..=n {
+            let end = if i < n {
+                self.rates[i].0
+            } else {
+                f64::INFINITY
+            };
+            let (lo, hi) = (a.max(start), b.min(end));
+            if hi > lo {
+                if target.0.is_nan() || target.1.is_nan() {
+                    return None;
+                }
+                if start.is_finite() {
+                    let int = |v0: f64, v1: f64| {
+                        ramp(v0, v1, acc, hi - start).0 - ramp(v0, v1, acc, lo - start).0
+                    };
+                    sum_p += int(v.0, target.0);
+                    sum_t += int(v.1, target.1);
+                } else {
+                    sum_p += target.0 * (hi - lo);
+                    sum_t += target.1 * (hi - lo);
+                }
+            }
+            if end >= b {
+                break;
+            }
+            v = if target.0.is_nan() || target.1.is_nan() {
+                // An absolute move ends at rest.
+                (0.0, 0.0)
+            } else if start.is_finite() {
+                (
+                    ramp(v.0, target.0, acc, end - start).1,
+                    ramp(v.1, target.1, acc, end - start).1,
+                )
+            } else {
+                target
+            };
+            start = end;
+            target = (self.rates[i].1, self.rates[i].2);
+        }
+        Some((sum_p, sum_t))
+    }
+
+    fn zoom_at(&self, t: f64) -> Option<(f64, u8)> {
+        let q = &self.zoom;
+        let last = q.back()?;
+        if let (Some(m), true) = (self.model, t > last.t_s) {
+            // From the newest reply, move towards the target in force at each moment.
+            let t_end = t.min(last.t_s + m.max_horizon_s);
+            let mut z = last.zoom_pos;
+            let mut tc = last.t_s;
+            let mut target = self
+                .zoom_targets
+                .iter()
+                .rev()
+                .find(|e| e.0 <= tc)
+                .map(|e| e.1);
+            let step = |z: f64, target: Option<f64>, dt: f64| match target {
+                Some(g) if g.is_finite() => {
+                    let d = m.zoom_states_per_s * dt;
+                    z + (g - z).clamp(-d, d)
+                }
+                _ => z,
+            };
+            let t_reply = last.t_s;
+            for e in self
+                .zoom_targets
+                .iter()
+                .filter(|e| e.0 > t_reply && e.0 <= t_end)
+            {
+                z = step(z, target, e.0 - tc);
+                tc = e.0;
+                target = Some(e.1);
+            }
+            z = step(z, target, t_end - tc);
+            return Some((z, z.round().clamp(0.0, 255.0) as u8));
+        }
+        interpolate_pose(q, t).map(|p| (p.zoom_pos, p.zoom_state))
     }
 
     fn pan_tilt_at(&self, t: f64) -> Option<crate::types::PtzPose> {
+        use crate::types::PtzPose;
         let q = &self.pan_tilt;
         let n = q.len();
         let last = q.back()?;
+        let shifted = |r: &PtzReport, (dp, dt): (f64, f64)| PtzPose {
+            pan_rad: crate::geometry::wrap_pi(r.pan_rad + dp),
+            tilt_rad: r.tilt_rad + dt,
+            zoom_state: r.zoom_state,
+            zoom_pos: r.zoom_pos,
+        };
+        if let Some(m) = self.model {
+            if t > last.t_s {
+                let t_end = t.min(last.t_s + m.max_horizon_s);
+                if let Some(d) = self.rate_integral(last.t_s, t_end) {
+                    return Some(shifted(last, d));
+                }
+            } else if n >= 2 && t > q[0].t_s && t < last.t_s {
+                // Between two replies: the model's path, bent linearly so it meets both.
+                let i = q.partition_point(|r| r.t_s <= t);
+                let (r0, r1) = (&q[i - 1], &q[i]);
+                if let (Some(full), Some(part)) = (
+                    self.rate_integral(r0.t_s, r1.t_s),
+                    self.rate_integral(r0.t_s, t),
+                ) {
+                    let k = (t - r0.t_s) / (r1.t_s - r0.t_s);
+                    let miss_p = crate::geometry::wrap_pi(r1.pan_rad - r0.pan_rad) - full.0;
+                    let miss_t = (r1.tilt_rad - r0.tilt_rad) - full.1;
+                    return Some(shifted(r0, (part.0 + k * miss_p, part.1 + k * miss_t)));
+                }
+            }
+        }
         if t > last.t_s && n >= 2 {
             let prev = &q[n - 2];
             let span = last.t_s - prev.t_s;
             if span > 0.0 {
                 let dt = (t - last.t_s).min(self.max_extrapolation_s);
                 let k = dt / span;
-                return Some(crate::types::PtzPose {
+                return Some(PtzPose {
                     pan_rad: last.pan_rad
                         + k * crate::geometry::wrap_pi(last.pan_rad - prev.pan_rad),
                     tilt_rad: last.tilt_rad + k * (last.tilt_rad - prev.tilt_rad),
@@ -366,5 +608,88 @@ mod tests {
         assert!((z.hfov(0).to_degrees() - 54.0).abs() < 1e-12);
         assert!((z.hfov(7).to_degrees() - 8.59).abs() < 1e-12);
         assert!((z.hfov(200) - z.hfov(7)).abs() < 1e-15);
+    }
+
+    fn model() -> HeadModel {
+        HeadModel {
+            latency_s: 0.1,
+            accel_rad_s2: 2.0,
+            zoom_states_per_s: 2.0,
+            max_horizon_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn the_pose_follows_the_commanded_rate_past_the_last_reply() {
+        let mut h = PoseHistory::new(3.0, 0.1).with_model(Some(model()));
+        h.push_motion(0.0, Motion::Rate(0.0, 0.0));
+        h.push(PtzReport::full(0.05, 0.0, 0.0, 0.0));
+        // 0.4 rad/s left from t = 0.2 (sent at 0.1): ramps at 2 rad/s² for 0.2 s, then holds.
+        h.push_motion(0.1, Motion::Rate(0.4, -0.2));
+        let p = h.at(0.3).unwrap();
+        // ∫ over the ramp's first 0.1 s: ½·2·0.1² = 0.01.
+        assert!((p.pan_rad - 0.01).abs() < 1e-12, "{}", p.pan_rad);
+        let p = h.at(0.6).unwrap();
+        // Ramp done at 0.4 (0.04 rad), then 0.4 rad/s for 0.2 s.
+        assert!((p.pan_rad - 0.12).abs() < 1e-12, "{}", p.pan_rad);
+        // Tilt ramps at the same acceleration to −0.2: 0.1 s, −0.01 rad, then −0.2 rad/s.
+        assert!(
+            (p.tilt_rad - (-0.01 - 0.2 * 0.3)).abs() < 1e-12,
+            "{}",
+            p.tilt_rad
+        );
+        // Carried on for at most max_horizon_s past the reply.
+        let far = h.at(10.0).unwrap();
+        let edge = h.at(1.05).unwrap();
+        assert_eq!(far.pan_rad, edge.pan_rad);
+    }
+
+    #[test]
+    fn between_replies_the_model_bends_to_meet_both() {
+        let mut h = PoseHistory::new(3.0, 0.1).with_model(Some(model()));
+        h.push_motion(-1.0, Motion::Rate(0.0, 0.0));
+        h.push(PtzReport::full(0.0, 0.0, 0.0, 0.0));
+        h.push_motion(-0.1, Motion::Rate(0.5, 0.0));
+        // The head really moved 0.06 rad by t = 0.4 (the model says 0.1375).
+        h.push(PtzReport::full(0.4, 0.06, 0.0, 0.0));
+        assert!((h.at(0.0).unwrap().pan_rad - 0.0).abs() < 1e-12);
+        assert!((h.at(0.4).unwrap().pan_rad - 0.06).abs() < 1e-12);
+        // Halfway: the model's path (a ramp to 0.5 rad/s that ends at 0.25 s) plus half the miss.
+        let model_at = |t: f64| {
+            let r = super::ramp(0.0, 0.5, 2.0, t);
+            r.0
+        };
+        let miss = 0.06 - model_at(0.4);
+        let want = model_at(0.2) + 0.5 * miss;
+        assert!((h.at(0.2).unwrap().pan_rad - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_absolute_move_falls_back_to_extrapolation() {
+        let mut h = PoseHistory::new(3.0, 0.1).with_model(Some(model()));
+        h.push_motion(0.0, Motion::Unknown);
+        h.push(PtzReport::full(0.2, 0.0, 0.0, 0.0));
+        h.push(PtzReport::full(0.3, 0.1, 0.0, 0.0));
+        // Linear from the last two replies, capped at 0.1 s.
+        assert!((h.at(0.35).unwrap().pan_rad - 0.15).abs() < 1e-12);
+        assert!((h.at(5.0).unwrap().pan_rad - 0.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_zoom_moves_towards_its_target_between_replies() {
+        let mut h = PoseHistory::new(3.0, 0.1).with_model(Some(model()));
+        let mut r = PtzReport::full(0.0, 0.0, 0.0, 1.0);
+        r.has_pan_tilt = false;
+        h.push(r);
+        h.push_motion(0.0, Motion::ZoomTo(3.0));
+        // Starts at 0.1, 2 states per second: 1.5 at 0.35, there (3) from 1.1 on.
+        assert!((h.zoom_at(0.35).unwrap().0 - 1.5).abs() < 1e-12);
+        assert_eq!(h.zoom_at(0.35).unwrap().1, 2);
+        assert!((h.zoom_at(0.95).unwrap().0 - 2.7).abs() < 1e-12);
+        // Without a model the last reply holds.
+        let mut h = PoseHistory::new(3.0, 0.1);
+        h.push(r);
+        h.push_motion(0.0, Motion::ZoomTo(3.0));
+        assert_eq!(h.zoom_at(0.95).unwrap().0, 1.0);
     }
 }

@@ -10,7 +10,7 @@
 //! 130 ms between transactions.
 
 use super::scale::ProtocolScale;
-use super::{PtzCamera, PtzCommand, PtzError, PtzReport};
+use super::{Motion, PtzCamera, PtzCommand, PtzError, PtzReport};
 use crate::clock::Clock;
 use std::sync::Arc;
 use std::time::Duration;
@@ -374,6 +374,10 @@ impl PtzCamera for PanasonicCamera {
 
     fn protocol(&self) -> &'static str {
         "panasonic"
+    }
+    /// Rates as the speed codes carry them.
+    fn motion_of(&self, cmd: &PtzCommand) -> Motion {
+        self.p.scale.quantized_motion(cmd)
     }
 }
 

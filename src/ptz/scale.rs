@@ -150,6 +150,18 @@ pub struct ProtocolScale {
 }
 
 impl ProtocolScale {
+    /// The motion a command sets, with rates as the speed codes carry them (the rates the head
+    /// really turns at).
+    pub fn quantized_motion(&self, cmd: &super::PtzCommand) -> super::Motion {
+        let q = |s: &SpeedScale, r: f64| s.rate(s.level(r));
+        match super::Motion::of(cmd) {
+            super::Motion::Rate(p, t) => {
+                super::Motion::Rate(q(&self.pan_speed, p), q(&self.tilt_speed, t))
+            }
+            other => other,
+        }
+    }
+
     /// Panasonic AW-HE40 (DESIGN: pan 2D09h–D2F5h = ±175°, tilt 5555h = 90° up to 8E38h = 30°
     /// down, both around 8000h and growing right/down: 121.36 counts per degree; zoom 555h–FFFh;
     /// speed codes 01–99 around 50).
@@ -269,6 +281,49 @@ mod tests {
         assert!((h.rate(-49).to_degrees() + 60.0).abs() < 1e-9);
         for l in -49..=49 {
             assert_eq!(h.level(h.rate(l)), l, "level {l} round trip");
+        }
+    }
+
+    #[test]
+    fn quantized_motion_is_the_speed_code_value() {
+        use crate::ptz::{Motion, PtzCommand};
+        for scale in [
+            ProtocolScale::panasonic_he40(8),
+            ProtocolScale::visca_sony(8),
+        ] {
+            for r in [-0.9, -0.2, -0.011, 0.0, 0.004, 0.05, 0.3, 2.0] {
+                let cmd = PtzCommand::PanTiltRate {
+                    pan_rad_s: r,
+                    tilt_rad_s: -r,
+                };
+                let Motion::Rate(p, t) = scale.quantized_motion(&cmd) else {
+                    panic!("a rate command sets a rate");
+                };
+                // The value the camera turns at encodes to the same code, keeps the sign, and is
+                // within one code step of what was asked.
+                let lp = scale.pan_speed.level(r);
+                assert_eq!(scale.pan_speed.level(p), lp);
+                assert_eq!(scale.tilt_speed.level(t), scale.tilt_speed.level(-r));
+                assert!(p == 0.0 || p.signum() == r.signum());
+                let step =
+                    (scale.pan_speed.rate(lp.abs() + 1) - scale.pan_speed.rate(lp.abs())).abs();
+                assert!(
+                    (p - r.clamp(
+                        -scale.pan_speed.max_rate_rad_s,
+                        scale.pan_speed.max_rate_rad_s
+                    ))
+                    .abs()
+                        <= step + 1e-12
+                );
+            }
+            assert_eq!(
+                scale.quantized_motion(&PtzCommand::Stop),
+                Motion::Rate(0.0, 0.0)
+            );
+            assert_eq!(
+                scale.quantized_motion(&PtzCommand::Zoom { state: 3 }),
+                Motion::ZoomTo(3.0)
+            );
         }
     }
 }

@@ -14,7 +14,7 @@
 //! an unexpected sequence number is answered with the control command ERROR 0F01h.
 
 use super::scale::ProtocolScale;
-use super::{PtzCamera, PtzCommand, PtzError, PtzReport};
+use super::{Motion, PtzCamera, PtzCommand, PtzError, PtzReport};
 use crate::clock::Clock;
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream, UdpSocket};
@@ -705,6 +705,10 @@ impl PtzCamera for ViscaCamera {
 
     fn protocol(&self) -> &'static str {
         self.link.name()
+    }
+    /// Rates as the speed codes carry them.
+    fn motion_of(&self, cmd: &PtzCommand) -> Motion {
+        self.p.scale.quantized_motion(cmd)
     }
 }
 

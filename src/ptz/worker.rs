@@ -14,7 +14,7 @@
 //! The same state machine runs synchronously on the simulator's virtual time ([`PtzWorker`]) and on
 //! its own thread in the appliance ([`ThreadedWorker`]).
 
-use super::{PoseHistory, PtzCamera, PtzCommand, PtzError, PtzReport};
+use super::{HeadModel, Motion, PoseHistory, PtzCamera, PtzCommand, PtzError, PtzReport};
 use crate::clock::{Clock, ManualClock};
 use crate::types::PtzPose;
 use serde::Serialize;
@@ -30,6 +30,9 @@ pub struct WorkerParams {
     /// How much pose history to keep, and how far past the newest reply to extrapolate.
     pub history_s: f64,
     pub max_extrapolation_s: f64,
+    /// Follow the commands that went out between position replies (None: extrapolate the
+    /// replies alone).
+    pub head_model: Option<HeadModel>,
 }
 
 impl Default for WorkerParams {
@@ -40,6 +43,7 @@ impl Default for WorkerParams {
             backoff_max_s: 1.0,
             history_s: 3.0,
             max_extrapolation_s: 0.1,
+            head_model: Some(HeadModel::default()),
         }
     }
 }
@@ -99,10 +103,16 @@ fn extrapolation_for(p: &WorkerParams, min_interval_s: f64) -> WorkerParams {
     }
 }
 
+/// How often a motion command can reach a camera whose transactions are `min_interval_s` apart:
+/// position queries alternate with commands, so every second transaction (0 when unpaced).
+pub fn command_period_s(min_interval_s: f64) -> f64 {
+    2.0 * min_interval_s.max(0.0)
+}
+
 impl WorkerState {
     pub fn new(p: WorkerParams) -> Self {
         WorkerState {
-            history: PoseHistory::new(p.history_s, p.max_extrapolation_s),
+            history: PoseHistory::new(p.history_s, p.max_extrapolation_s).with_model(p.head_model),
             p,
             motion: None,
             zoom: None,
@@ -233,21 +243,33 @@ impl WorkerState {
         self.history.at(t)
     }
 
+    /// Records what a command that went out at `now` set the head doing.
+    pub fn record_motion(&mut self, now: f64, m: Motion) {
+        self.history.push_motion(now, m);
+    }
+
     pub fn history(&self) -> &PoseHistory {
         &self.history
     }
 }
 
+/// The outcome of one job: `None` when a command was dropped unsent; the motion a command that
+/// went out set.
+type Outcome = (Option<Result<Option<PtzReport>, PtzError>>, Option<Motion>);
+
 /// Runs one job against the camera (the I/O part).
-fn execute(camera: &mut dyn PtzCamera, job: Job) -> Option<Result<Option<PtzReport>, PtzError>> {
+fn execute(camera: &mut dyn PtzCamera, job: Job) -> Outcome {
     match job {
         Job::Command(c) => {
             if !camera.would_send(&c) {
-                return None;
+                return (None, None);
             }
-            Some(camera.command(c).map(|_| None))
+            let motion = camera.motion_of(&c);
+            let r = camera.command(c).map(|_| None);
+            let motion = r.is_ok().then_some(motion);
+            (Some(r), motion)
         }
-        Job::Query => Some(camera.query().map(Some)),
+        Job::Query => (Some(camera.query().map(Some)), None),
     }
 }
 
@@ -282,7 +304,10 @@ impl<C: PtzCamera> PtzWorker<C> {
             let Some(job) = self.state.take_job(due, mi) else {
                 break;
             };
-            let r = execute(&mut self.camera, job);
+            let (r, motion) = execute(&mut self.camera, job);
+            if let Some(m) = motion {
+                self.state.record_motion(due, m);
+            }
             self.state.finish(job, r, due);
         }
         clock.set(t.max(clock.now()));
@@ -290,6 +315,11 @@ impl<C: PtzCamera> PtzWorker<C> {
 
     pub fn pose_at(&self, t: f64) -> Option<PtzPose> {
         self.state.pose_at(t)
+    }
+
+    /// See [`command_period_s`].
+    pub fn command_period_s(&self) -> f64 {
+        command_period_s(self.camera.min_interval_s())
     }
 }
 
@@ -305,6 +335,7 @@ pub struct ThreadedWorker {
     shared: Arc<Shared>,
     thread: Option<JoinHandle<()>>,
     protocol: &'static str,
+    min_interval_s: f64,
 }
 
 impl ThreadedWorker {
@@ -320,6 +351,7 @@ impl ThreadedWorker {
             stop: Mutex::new(false),
         });
         let protocol = camera.protocol();
+        let min_interval_s = camera.min_interval_s();
         let sh = shared.clone();
         let thread = std::thread::Builder::new()
             .name("ptz".into())
@@ -347,12 +379,13 @@ impl ThreadedWorker {
                         }
                     };
                     if let Some(job) = job {
-                        let r = execute(camera.as_mut(), job);
+                        let (r, motion) = execute(camera.as_mut(), job);
                         let now = clock.now();
-                        sh.state
-                            .lock()
-                            .unwrap_or_else(|e| e.into_inner())
-                            .finish(job, r, now);
+                        let mut st = sh.state.lock().unwrap_or_else(|e| e.into_inner());
+                        if let Some(m) = motion {
+                            st.record_motion(now, m);
+                        }
+                        st.finish(job, r, now);
                     }
                 }
             })?;
@@ -360,6 +393,7 @@ impl ThreadedWorker {
             shared,
             thread: Some(thread),
             protocol,
+            min_interval_s,
         })
     }
 
@@ -401,6 +435,11 @@ impl ThreadedWorker {
 
     pub fn protocol(&self) -> &'static str {
         self.protocol
+    }
+
+    /// See [`command_period_s`].
+    pub fn command_period_s(&self) -> f64 {
+        command_period_s(self.min_interval_s)
     }
 
     /// Sends a stop, waits up to `timeout` for it (and any other pending command) to go out, and
@@ -508,5 +547,56 @@ mod tests {
         let job = s.take_job(0.0, 0.0).unwrap();
         s.finish(job, Some(Err(PtzError::Busy)), 0.0);
         assert!(!s.has_pending_commands());
+    }
+
+    /// The pose at each frame against the virtual head paced like a Panasonic camera (130 ms
+    /// between transactions, a new rate every 0.4 s): following the commands keeps the pose far
+    /// closer to the truth than extrapolating the replies.
+    #[test]
+    fn dead_reckoning_beats_extrapolation_on_a_paced_head() {
+        use crate::ptz::virtual_ptz::{VirtualPtz, VirtualPtzParams};
+        let worst = |model: Option<HeadModel>| {
+            let clock = ManualClock::new(0.0);
+            let vp = VirtualPtzParams {
+                min_interval_s: 0.13,
+                ..VirtualPtzParams::default()
+            };
+            let head = VirtualPtz::new(vp.clone(), Arc::new(clock.clone()));
+            let mut w = PtzWorker::new(
+                head.clone(),
+                WorkerParams {
+                    head_model: model,
+                    ..WorkerParams::default()
+                },
+            );
+            let (mut worst, mut t) = (0.0_f64, 0.0);
+            for k in 0..150 {
+                if k % 5 == 0 {
+                    // A rate that changes sign and size every 0.4 s, as a tracking loop's does.
+                    let r = 0.3 * ((k / 5) as f64 * 1.7).sin();
+                    w.submit(PtzCommand::PanTiltRate {
+                        pan_rad_s: r,
+                        tilt_rad_s: -0.5 * r,
+                    });
+                }
+                t += 0.08;
+                w.run_until(&clock, t);
+                if k > 20 {
+                    let truth = head.true_state_at(t - 0.06);
+                    let p = w.pose_at(t - 0.06).unwrap();
+                    worst = worst
+                        .max((p.pan_rad - truth.pan_rad).abs())
+                        .max((p.tilt_rad - truth.tilt_rad).abs());
+                }
+            }
+            worst
+        };
+        let reckoned = worst(Some(HeadModel::default()));
+        let extrapolated = worst(None);
+        assert!(
+            reckoned < 0.25 * extrapolated,
+            "worst error {reckoned} rad reckoned, {extrapolated} rad extrapolated"
+        );
+        assert!(reckoned < 0.2f64.to_radians(), "{reckoned} rad");
     }
 }

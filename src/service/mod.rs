@@ -491,6 +491,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
                     clock.clone(),
                     WorkerParams {
                         poll_interval_s: cfg.camera.poll_interval_s,
+                        head_model: cfg.camera.head_model(),
                         ..WorkerParams::default()
                     },
                 )
@@ -501,6 +502,9 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
     };
     let mut controller = Controller::new(cfg.controller, cfg.zoom.clone(), width, height)
         .map_err(|e| ServiceError::Config(e.to_string()))?;
+    if let Some(w) = &worker {
+        controller.set_command_period(w.command_period_s());
+    }
     let mut lp = LocaliserParams::paper(width as f64, height as f64, fps);
     lp.zoom_table = cfg.zoom.clone();
     lp.marker_diameter_m = cfg.marker_diameter_m;
@@ -656,7 +660,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
                     };
 
                     maybe_hang(&cfg, "detect", clock.as_ref(), &mut hung[0], &sh.stop);
-                    let rois = controller.plan(&pose);
+                    let rois = controller.plan(frame.t_s, &pose);
                     let detection =
                         crate::sim::runner::detect_in_rois(detector.as_mut(), &frame.image, &rois);
                     health.beat("detect");

@@ -21,7 +21,7 @@ use crate::ptz::emulator::{EmulatedProtocol, Emulator, EmulatorConfig};
 use crate::ptz::limiter::{Limited, Limits};
 use crate::ptz::virtual_ptz::{PtzFaults, VirtualPtz, VirtualPtzParams};
 use crate::ptz::worker::{PtzWorker, WorkerParams, WorkerStats};
-use crate::ptz::{PtzCamera, ZoomTable};
+use crate::ptz::{HeadModel, PtzCamera, ZoomTable};
 use crate::types::{Detection, PtzPose, RgbImage, Roi};
 use std::sync::Arc;
 use std::time::Instant;
@@ -274,6 +274,11 @@ pub fn run(
         ..Limits::default()
     };
     let report_delay_s = ptz_params.report_delay_s;
+    let (head_latency_s, head_accel, zoom_time_per_state_s) = (
+        ptz_params.latency_s,
+        ptz_params.accel_rad_s2,
+        ptz_params.zoom_time_per_state_s,
+    );
     let head = VirtualPtz::new(ptz_params, Arc::new(clock.clone()));
     let clock_arc: Arc<dyn Clock> = Arc::new(clock.clone());
     // In-process, or over a real protocol to the emulator on loopback sharing the same head. The
@@ -300,11 +305,19 @@ pub fn run(
         camera,
         WorkerParams {
             poll_interval_s: o.poll_interval_s,
+            // The head's response, a calibration like the position age.
+            head_model: Some(HeadModel {
+                latency_s: head_latency_s,
+                accel_rad_s2: head_accel,
+                zoom_states_per_s: 1.0 / zoom_time_per_state_s.max(1e-3),
+                ..HeadModel::default()
+            }),
             ..WorkerParams::default()
         },
     );
     let mut io_wall_max = 0.0_f64;
     let mut controller = Controller::new(o.controller, zoom_table.clone(), o.width, o.height)?;
+    controller.set_command_period(worker.command_period_s());
     let mut scene = SceneConfig::for_scene(scenario.backdrop, scenario.lighting);
     scene.width = o.width;
     scene.height = o.height;
@@ -417,13 +430,14 @@ pub fn run(
 
         // ---- the pipeline: pixels and replies only from here ----
         let tp = Instant::now();
-        let pose = worker.pose_at(t_exp).unwrap_or(PtzPose {
-            pan_rad: 0.0,
-            tilt_rad: 0.0,
-            zoom_state: 0,
-            zoom_pos: 0.0,
-        });
-        let rois = controller.plan(&pose);
+        let Some(pose) = worker.pose_at(t_exp) else {
+            // No position reply yet (a paced camera's first ones are its start commands): the
+            // frame waits, as in the appliance, rather than being read with a made-up pose.
+            frames.push(rec);
+            progress(k + 1, total);
+            continue;
+        };
+        let rois = controller.plan(t_exp, &pose);
         let found = detect_in_rois_unrefined(detector.as_mut(), &image, &rois);
         let detection = found.map(|(d, _)| d);
         let unrefined = found.and_then(|(_, r)| r);
