@@ -424,10 +424,10 @@ mod closed_loop {
             .unwrap()
     }
 
-    /// Tolerances against the in-process run with the same camera timing (150 frames are a short,
-    /// noisy sample; the README gives the full-path figures): VISCA, detection rate within 0.10
-    /// and APF 3D RMSE at most 1.5× + 0.15 m; Panasonic, which also reads pan/tilt and zoom in
-    /// separate paced transactions and steers with 49 speed codes, within 0.15 and 2× + 0.3 m.
+    /// Tolerances against the in-process run (150 frames are a short, noisy sample; the README
+    /// gives the full-path figures over three seeds): detection rate within 0.05 and APF 3D RMSE
+    /// at most 1.25× + 0.1 m, for every protocol — Panasonic's 130 ms pacing included, which the
+    /// in-process head paced the same way must also meet.
     #[test]
     fn the_loop_over_each_protocol_tracks_like_the_in_process_run() {
         let base = SimOptions {
@@ -438,11 +438,22 @@ mod closed_loop {
         let mut paced = base.clone();
         paced.ptz.min_interval_s = 0.13;
         let (paced, _) = run(&paced);
-        for (proto, reference) in [
-            (EmulatedProtocol::ViscaUdp, &ideal),
-            (EmulatedProtocol::ViscaTcp, &ideal),
-            (EmulatedProtocol::Panasonic, &paced),
+        let (d_ideal, d_paced) = (ideal.detection.rate.unwrap(), paced.detection.rate.unwrap());
+        assert!(
+            d_paced >= d_ideal - 0.10,
+            "paced: {d_paced:.3} vs {d_ideal:.3}"
+        );
+        let (e_ideal, e_paced) = (apf(&ideal), apf(&paced));
+        assert!(
+            e_paced <= 1.5 * e_ideal + 0.15,
+            "paced: {e_paced:.3} vs {e_ideal:.3}"
+        );
+        for proto in [
+            EmulatedProtocol::ViscaUdp,
+            EmulatedProtocol::ViscaTcp,
+            EmulatedProtocol::Panasonic,
         ] {
+            let reference = &ideal;
             let o = SimOptions {
                 ptz_protocol: Some(proto),
                 ..base.clone()
@@ -459,14 +470,12 @@ mod closed_loop {
                 Some(0),
                 "{proto:?} respects pacing"
             );
-            let (dd, k, ke) = match proto {
-                EmulatedProtocol::Panasonic => (0.15, 2.0, 0.3),
-                _ => (0.10, 1.5, 0.15),
-            };
+            let (dd, k, ke) = (0.05, 1.25, 0.1);
             let (d, d0) = (r.detection.rate.unwrap(), reference.detection.rate.unwrap());
             assert!(d >= d0 - dd, "{proto:?}: detection {d:.3} vs {d0:.3}");
             let (e, e0) = (apf(&r), apf(reference));
             assert!(e <= k * e0 + ke, "{proto:?}: RMSE {e:.3} vs {e0:.3}");
+            eprintln!("{proto:?}: detection {d:.3} vs {d0:.3}, RMSE {e:.3} vs {e0:.3} m");
         }
     }
 
