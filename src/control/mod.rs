@@ -23,6 +23,13 @@ pub enum ControlError {
 pub struct ControllerParams {
     /// ROI side in full-frame pixels (§III-D.1: 448).
     pub roi_px: u32,
+    /// Smallest ROI side while tracking. Below `roi_px` the ROI shrinks to 2a / zoom_in_fraction
+    /// (the side at which the zoom rule would zoom in), so a small ring — the zoom is at its
+    /// widest, or it is still catching up — fills the detector's input as a zoomed-in one does.
+    /// `roi_px` keeps the paper's fixed ROI. 224 by default: measured on the S path, the CNN then
+    /// finds every frame instead of 94 % (models/MODEL_CARD.md); the traditional detector is
+    /// unchanged.
+    pub roi_min_px: u32,
     /// Overlap between sliding windows when the marker is lost (§III-D.1: 50 px).
     pub window_overlap_px: u32,
     /// Zoom in when 2a < this fraction of the ROI width (§III-E.1: 1/4).
@@ -60,6 +67,7 @@ impl Default for ControllerParams {
     fn default() -> Self {
         ControllerParams {
             roi_px: 448,
+            roi_min_px: 224,
             window_overlap_px: 50,
             zoom_in_fraction: 0.25,
             zoom_out_fraction: 7.0 / 12.0,
@@ -95,6 +103,12 @@ impl ControllerParams {
             self.roi_px as f64,
             (64..=1080).contains(&self.roi_px),
             "64 to 1080 pixels",
+        )?;
+        check(
+            "roi_min_px",
+            self.roi_min_px as f64,
+            self.roi_min_px >= 64 && self.roi_min_px <= self.roi_px,
+            "64 pixels to roi_px",
         )?;
         check(
             "window_overlap_px",
@@ -235,6 +249,8 @@ pub struct Controller {
     last_seen: Option<(Vec3, f64)>,
     /// The marker's smoothed angular velocity (azimuth, elevation rates, rad/s) while tracked.
     velocity: Option<(f64, f64)>,
+    /// The last detection's diameter 2a, pixels.
+    last_diameter_px: Option<f64>,
     /// Shortest time between two motion commands reaching the camera (0: every frame).
     command_period_s: f64,
     last_zoom_check: f64,
@@ -259,6 +275,7 @@ impl Controller {
             mode: Mode::Search,
             last_seen: None,
             velocity: None,
+            last_diameter_px: None,
             command_period_s: 0.0,
             last_zoom_check: f64::NEG_INFINITY,
             zoom_state: 0,
@@ -320,7 +337,13 @@ impl Controller {
                     if u.is_finite() && v.is_finite() {
                         let u = u.clamp(0.0, self.width as f64);
                         let v = v.clamp(0.0, self.height as f64);
-                        return vec![roi_around(u, v, self.width, self.height, p.roi_px)];
+                        let side = self.last_diameter_px.map_or(p.roi_px, |d| {
+                            (d / p.zoom_in_fraction)
+                                .round()
+                                .clamp(p.roi_min_px as f64, p.roi_px as f64)
+                                as u32
+                        });
+                        return vec![roi_around(u, v, self.width, self.height, side)];
                     }
                 }
             }
@@ -419,6 +442,7 @@ impl Controller {
             Some(det) => {
                 let e = det.ellipse;
                 let dir = view.pixel_ray(e.u, e.v);
+                self.last_diameter_px = Some(e.diameter());
                 self.track_velocity(dir, t);
                 self.last_seen = Some((dir, t));
                 if self.mode == Mode::Search {
@@ -765,5 +789,27 @@ mod tests {
             cx > 960.0 + 0.8 * f * 5f64.to_radians().tan(),
             "roi centre {cx}"
         );
+    }
+
+    #[test]
+    fn a_small_ring_gets_a_smaller_roi() {
+        let mut c = ctl();
+        // 2a = 50 px: the ROI shrinks to 2a / zoom_in_fraction = 200 px, floored at roi_min_px.
+        c.update(0.0, Some(&det(960.0, 540.0, 25.0)), &pose(0), 0.08);
+        let r = c.plan(0.08, &pose(0))[0];
+        assert_eq!((r.w, r.h), (224, 224));
+        // 2a = 90 px: 360 px; a ring at the zoom-in threshold or larger gets the full 448.
+        c.update(0.08, Some(&det(960.0, 540.0, 45.0)), &pose(0), 0.08);
+        assert_eq!(c.plan(0.16, &pose(0))[0].w, 360);
+        c.update(0.16, Some(&det(960.0, 540.0, 80.0)), &pose(0), 0.08);
+        assert_eq!(c.plan(0.24, &pose(0))[0].w, 448);
+        // roi_min_px = roi_px is the paper's fixed ROI.
+        let p = ControllerParams {
+            roi_min_px: 448,
+            ..ControllerParams::default()
+        };
+        let mut c = Controller::new(p, ZoomTable::paper(), 1920, 1080).unwrap();
+        c.update(0.0, Some(&det(960.0, 540.0, 25.0)), &pose(0), 0.08);
+        assert_eq!(c.plan(0.08, &pose(0))[0].w, 448);
     }
 }
