@@ -28,7 +28,8 @@ pub struct ControllerParams {
     /// widest, or it is still catching up — fills the detector's input as a zoomed-in one does.
     /// `roi_px` keeps the paper's fixed ROI. 224 by default: measured on the S path, the CNN then
     /// finds every frame instead of 94 % (models/MODEL_CARD.md); the traditional detector is
-    /// unchanged.
+    /// unchanged there (it works at full resolution whatever the ROI) but meets more of
+    /// indoor-dark's reflections (README).
     pub roi_min_px: u32,
     /// Overlap between sliding windows when the marker is lost (§III-D.1: 50 px).
     pub window_overlap_px: u32,
