@@ -469,8 +469,9 @@ impl PoseHistory {
         if let (Some(m), true) = (self.model, t > last.t_s) {
             // From the newest reply, move towards the target in force at each moment.
             let t_end = t.min(last.t_s + m.max_horizon_s);
+            let t_reply = last.t_s;
             let mut z = last.zoom_pos;
-            let mut tc = last.t_s;
+            let mut tc = t_reply;
             let mut target = self
                 .zoom_targets
                 .iter()
@@ -484,7 +485,6 @@ impl PoseHistory {
                 }
                 _ => z,
             };
-            let t_reply = last.t_s;
             for e in self
                 .zoom_targets
                 .iter()

@@ -243,9 +243,13 @@ impl WorkerState {
         self.history.at(t)
     }
 
-    /// Records what a command that went out at `now` set the head doing.
-    pub fn record_motion(&mut self, now: f64, m: Motion) {
-        self.history.push_motion(now, m);
+    /// Records a job run at `now` with what [`execute`] returned: the motion a command set goes
+    /// into the pose history, the result into the scheduling (see [`finish`](Self::finish)).
+    fn complete(&mut self, job: Job, (result, motion): Outcome, now: f64) {
+        if let Some(m) = motion {
+            self.history.push_motion(now, m);
+        }
+        self.finish(job, result, now);
     }
 
     pub fn history(&self) -> &PoseHistory {
@@ -304,11 +308,8 @@ impl<C: PtzCamera> PtzWorker<C> {
             let Some(job) = self.state.take_job(due, mi) else {
                 break;
             };
-            let (r, motion) = execute(&mut self.camera, job);
-            if let Some(m) = motion {
-                self.state.record_motion(due, m);
-            }
-            self.state.finish(job, r, due);
+            let outcome = execute(&mut self.camera, job);
+            self.state.complete(job, outcome, due);
         }
         clock.set(t.max(clock.now()));
     }
@@ -379,13 +380,12 @@ impl ThreadedWorker {
                         }
                     };
                     if let Some(job) = job {
-                        let (r, motion) = execute(camera.as_mut(), job);
+                        let outcome = execute(camera.as_mut(), job);
                         let now = clock.now();
-                        let mut st = sh.state.lock().unwrap_or_else(|e| e.into_inner());
-                        if let Some(m) = motion {
-                            st.record_motion(now, m);
-                        }
-                        st.finish(job, r, now);
+                        sh.state
+                            .lock()
+                            .unwrap_or_else(|e| e.into_inner())
+                            .complete(job, outcome, now);
                     }
                 }
             })?;

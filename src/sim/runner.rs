@@ -274,11 +274,13 @@ pub fn run(
         ..Limits::default()
     };
     let report_delay_s = ptz_params.report_delay_s;
-    let (head_latency_s, head_accel, zoom_time_per_state_s) = (
-        ptz_params.latency_s,
-        ptz_params.accel_rad_s2,
-        ptz_params.zoom_time_per_state_s,
-    );
+    // The head's response, a calibration like the position age.
+    let head_model = HeadModel {
+        latency_s: ptz_params.latency_s,
+        accel_rad_s2: ptz_params.accel_rad_s2,
+        zoom_states_per_s: 1.0 / ptz_params.zoom_time_per_state_s.max(1e-3),
+        ..HeadModel::default()
+    };
     let head = VirtualPtz::new(ptz_params, Arc::new(clock.clone()));
     let clock_arc: Arc<dyn Clock> = Arc::new(clock.clone());
     // In-process, or over a real protocol to the emulator on loopback sharing the same head. The
@@ -305,13 +307,7 @@ pub fn run(
         camera,
         WorkerParams {
             poll_interval_s: o.poll_interval_s,
-            // The head's response, a calibration like the position age.
-            head_model: Some(HeadModel {
-                latency_s: head_latency_s,
-                accel_rad_s2: head_accel,
-                zoom_states_per_s: 1.0 / zoom_time_per_state_s.max(1e-3),
-                ..HeadModel::default()
-            }),
+            head_model: Some(head_model),
             ..WorkerParams::default()
         },
     );
