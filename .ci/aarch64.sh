@@ -48,7 +48,9 @@ PTZLOC_TEST_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu" \
 say "the same simulator run on aarch64 and x86"
 x86=${1:-target/debug/ptzloc}
 [ -x "$x86" ] || cargo build -q
-run_sim() { "$@" sim --frames 50 --seed 3 --json -q; }
+# The traditional detector: its counts must agree exactly; the CNN's floats differ between
+# tract's aarch64 and x86 kernels (the golden test above holds them to onnxruntime's).
+run_sim() { "$@" sim --detector traditional --frames 50 --seed 3 --json -q; }
 a=$(mktemp); b=$(mktemp)
 run_sim qemu-aarch64 -L /usr/aarch64-linux-gnu "$bin" > "$a"
 run_sim "$x86" > "$b"

@@ -292,9 +292,13 @@ struct CnnArgs {
     /// The CNN's ONNX model (default: $PTZLOC_MODEL, beside the binary, /usr/share/ptzloc, models/).
     #[arg(long, value_name = "FILE.onnx")]
     model: Option<PathBuf>,
-    /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels).
+    /// Keep the CNN's ellipse as it is (no sub-pixel refinement on the LED pixels, no assist).
     #[arg(long)]
     no_refine: bool,
+    /// Where the refinement does not take, keep the CNN's ellipse rather than the traditional
+    /// fit of the same ROI.
+    #[arg(long)]
+    no_assist: bool,
     /// The LEDs' colour; red or blue is swapped into the green channel the network was trained on.
     #[arg(long, value_enum, value_name = "COLOUR")]
     led_colour: Option<LedColourArg>,
@@ -316,6 +320,9 @@ impl CnnArgs {
         if self.no_refine {
             p.refine = false;
         }
+        if self.no_assist {
+            p.assist = false;
+        }
         if let Some(c) = self.led_colour {
             use ptzloc::detect::cnn::LedColour;
             p.led_colour = match c {
@@ -334,7 +341,7 @@ struct DetectArgs {
     #[arg(required = true, value_name = "IMAGE")]
     images: Vec<PathBuf>,
     /// The detector to run.
-    #[arg(long, value_enum, default_value = "traditional")]
+    #[arg(long, value_enum, default_value = "cnn")]
     detector: DetectorArg,
     #[command(flatten)]
     cnn: CnnArgs,
@@ -345,7 +352,8 @@ struct DetectArgs {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum DetectorArg {
-    /// The MobileNetV2 ellipse CNN (models/ellipse_cnn.onnx) with sub-pixel refinement.
+    /// The MobileNetV2 ellipse CNN (models/ellipse_cnn.onnx) with sub-pixel refinement and the
+    /// traditional fit as its assist.
     Cnn,
     /// Colour threshold → contours → direct least-squares ellipse fit (the paper's baseline).
     Traditional,
@@ -373,8 +381,8 @@ struct SimArgs {
     /// A trajectory CSV instead: t_s,x_m,y_m,z_m[,roll_rad,pitch_rad,yaw_rad] in the camera base frame.
     #[arg(long, value_name = "FILE.csv")]
     trajectory: Option<PathBuf>,
-    /// The detector that drives the loop (the CNN, when chosen, has the traditional one in shadow).
-    #[arg(long, value_enum, default_value = "traditional")]
+    /// The detector that drives the loop (the CNN has the traditional one in shadow).
+    #[arg(long, value_enum, default_value = "cnn")]
     detector: DetectorArg,
     #[command(flatten)]
     cnn: CnnArgs,

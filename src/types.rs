@@ -80,6 +80,10 @@ pub fn fold_half_pi(phi: f64) -> f64 {
 pub struct Detection {
     pub ellipse: Ellipse,
     pub score: f64,
+    /// The detector's own 1-σ uncertainty of the size a, as a fraction of a; 0 when it states
+    /// none (the range filter's rule alone then sets the measurement's weight).
+    #[serde(default)]
+    pub size_sigma_rel: f64,
 }
 
 /// Pose of the PTZ head: pan ψ0 (positive left, about +z), tilt ε0 (positive up), zoom state.

@@ -407,8 +407,17 @@ fn visca_garbled_truncated_busy_and_silent_replies() {
 mod closed_loop {
     use ptzloc::ptz::emulator::EmulatedProtocol;
     use ptzloc::sim::report::Report;
-    use ptzloc::sim::runner::{self, SimOptions};
+    use ptzloc::sim::runner::{self, DetectorChoice, SimOptions};
     use ptzloc::sim::scenario::Scenario;
+
+    /// These runs test the PTZ link, so they keep the detector the tolerances were measured
+    /// with: the traditional one (the CNN default adds nothing here and costs time).
+    fn traditional() -> SimOptions {
+        SimOptions {
+            detector: DetectorChoice::Traditional,
+            ..SimOptions::default()
+        }
+    }
 
     fn run(o: &SimOptions) -> (Report, ptzloc::sim::runner::SimRun) {
         let sc = Scenario::builtin("s-path", 1).unwrap();
@@ -432,7 +441,7 @@ mod closed_loop {
     fn the_loop_over_each_protocol_tracks_like_the_in_process_run() {
         let base = SimOptions {
             frames: Some(150),
-            ..SimOptions::default()
+            ..traditional()
         };
         let (ideal, _) = run(&base);
         let mut paced = base.clone();
@@ -488,7 +497,7 @@ mod closed_loop {
             ptz_protocol: Some(EmulatedProtocol::ViscaUdp),
             ptz_outage_s: Some((6.0, 9.0)),
             ptz_timeout_s: 0.05,
-            ..SimOptions::default()
+            ..traditional()
         };
         let (report, run) = run(&o);
         assert!(report.ptz.worker.errors > 0, "the outage was seen");

@@ -56,11 +56,12 @@ fn a_short_s_path_run_localises() {
     assert!(r.lock.time_tracking_fraction > 0.7, "{:?}", r.lock);
 }
 
-/// The same 200 frames with the shipped CNN driving and the traditional detector in shadow on
-/// the same ROIs. Measured: the CNN finds 77 % of the frames with the ring in view (the first
-/// seconds, at zoom 0, show a ring of 2a ≈ 50 px that it often misses; 95 % over the whole path),
-/// APF 3D median 0.34 m. Bounds: at least 70 % found, and the APF's 3D median under the same
-/// 0.6 m as the baseline's.
+/// The same 200 frames with the shipped CNN driving (the default) and the traditional detector in
+/// shadow on the same ROIs. Measured: the CNN finds 99.5 % of the frames with the ring in view
+/// (the traditional detector 86 % driving), its ellipse refined in 101, from the assist in 70, its
+/// own in 28 (the zoom-0 start), APF 3D median 0.27 m. Bounds: at least 95 % found, no false
+/// detection, the refinement and the assist both used and the CNN alone in under a quarter of the
+/// detections, and the APF's 3D median under the same 0.6 m as the baseline's.
 #[test]
 fn a_short_s_path_run_with_the_cnn_localises() {
     let r = run("s-path", 200, 1, DetectorChoice::Cnn);
@@ -68,7 +69,13 @@ fn a_short_s_path_run_with_the_cnn_localises() {
     let apf = row("APF |φ|·ecc");
     let med = apf.err3d_median_m.unwrap();
     assert!(med < 0.6, "3D median error {med} m");
-    assert!(r.detection.rate.unwrap() >= 0.7, "{:?}", r.detection);
+    let d = &r.detection;
+    assert!(d.rate.unwrap() >= 0.95, "{d:?}");
+    assert_eq!(d.false_detections, 0, "{d:?}");
+    let st = d.stages.as_ref().expect("the CNN reports its stages");
+    assert_eq!(st.refined + st.assisted + st.cnn_only, d.frames_detected);
+    assert!(st.refined > 0 && st.assisted > 0, "{st:?}");
+    assert!(4 * st.cnn_only < d.frames_detected, "{st:?}");
 }
 
 #[test]

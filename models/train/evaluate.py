@@ -79,7 +79,8 @@ def evaluate(data_dir: Path, onnx_files: list[Path], repeat: int = 200, limit: i
 
 
 def evaluate_ptzloc(data_dir: Path, onnx_files: list[Path], ptzloc: Path, limit: int | None = None) -> dict:
-    """Runs ``ptzloc detect --detector cnn --json`` (refined and --no-refine) and scores it."""
+    """Runs ``ptzloc detect --detector cnn --json`` as shipped (refinement and assist), with
+    ``--no-assist`` and with ``--no-refine`` (the CNN alone), and scores each."""
     rows = [json.loads(line) for line in (data_dir / "labels.jsonl").read_text().splitlines() if line.strip()]
     rows = rows[:limit] if limit else rows
     files = [str(data_dir / r["file"]) for r in rows]
@@ -90,11 +91,12 @@ def evaluate_ptzloc(data_dir: Path, onnx_files: list[Path], ptzloc: Path, limit:
                            for n, r in enumerate(rows, 1)])
     report = {}
     for path in onnx_files:
-        for refine in (True, False):
+        for variant, flags in (("refined + assist", []), ("refined", ["--no-assist"]),
+                               ("cnn only", ["--no-refine"])):
             cmd = [str(ptzloc), "detect", "--detector", "cnn", "--model", str(path), "--json"]
-            cmd += [] if refine else ["--no-refine"]
+            cmd += flags
             out = []
-            key = f"{path.name} ({'refined' if refine else 'cnn only'})"
+            key = f"{path.name} ({variant})"
             try:
                 for k in range(0, len(files), 200):  # keep the command line short
                     res = subprocess.run(cmd + files[k:k + 200], capture_output=True, text=True, check=True)

@@ -511,9 +511,27 @@ impl RawConfig {
                 "at least 0 and below 1",
             ));
         }
+        if !(cnn.assist_agree_fraction > 0.0 && cnn.assist_agree_fraction <= 1.0) {
+            return Err(Invalid::new(
+                "detect.cnn",
+                "assist_agree_fraction",
+                cnn.assist_agree_fraction,
+                "above 0 and at most 1",
+            ));
+        }
+        if !(cnn.cnn_size_sigma_rel.is_finite() && cnn.cnn_size_sigma_rel >= 0.0) {
+            return Err(Invalid::new(
+                "detect.cnn",
+                "cnn_size_sigma_rel",
+                cnn.cnn_size_sigma_rel,
+                "a number at least 0",
+            ));
+        }
         cnn.model = cnn.model.map(|m| resolve(base, m));
         // The marker's colour is one setting for both detectors.
         cnn.led_colour = led_colour;
+        // The CNN's assist fits with the configured traditional detector.
+        cnn.assist_params = d.traditional.clone();
         let detect = DetectConfig {
             detector,
             traditional: d.traditional,

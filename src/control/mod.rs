@@ -352,6 +352,24 @@ impl Controller {
         sliding_windows(self.width, self.height, p.roi_px, p.window_overlap_px)
     }
 
+    /// The ROI for a second look at a detection found in the search's windows: centred on it,
+    /// with the side the tracking ROI will have for its size (2a / zoom_in_fraction, clamped to
+    /// [roi_min_px, roi_px]), when that is under two thirds of the window's. A far ring is a few
+    /// pixels of the network's input in a full window, and its size is then coarse; the first
+    /// estimate should not be.
+    pub fn second_look(&self, d: &Detection, rois: &[Roi]) -> Option<Roi> {
+        let p = &self.params;
+        let window = rois.iter().map(|r| r.w.max(r.h)).max()?;
+        if rois.len() < 2 || !(d.ellipse.u.is_finite() && d.ellipse.v.is_finite()) {
+            return None;
+        }
+        let side = (2.0 * d.ellipse.a / p.zoom_in_fraction)
+            .round()
+            .clamp(p.roi_min_px as f64, p.roi_px as f64) as u32;
+        (3 * side < 2 * window)
+            .then(|| roi_around(d.ellipse.u, d.ellipse.v, self.width, self.height, side))
+    }
+
     /// Commands to send first thing at start: a crashed process may have left the camera moving.
     pub fn start(&mut self) -> Vec<PtzCommand> {
         self.started = true;
@@ -551,6 +569,7 @@ mod tests {
                 phi: 0.0,
             },
             score: 1.0,
+            size_sigma_rel: 0.0,
         }
     }
 
@@ -812,5 +831,26 @@ mod tests {
         let mut c = Controller::new(p, ZoomTable::paper(), 1920, 1080).unwrap();
         c.update(0.0, Some(&det(960.0, 540.0, 25.0)), &pose(0), 0.08);
         assert_eq!(c.plan(0.08, &pose(0))[0].w, 448);
+    }
+
+    /// A ring found in the search's windows gets a second look in the ROI its size asks for,
+    /// centred on it; a large one, or one found in the single tracking ROI, does not.
+    #[test]
+    fn a_small_ring_found_by_the_search_gets_a_second_look() {
+        let c = ctl();
+        let windows = c.plan(0.0, &pose(0));
+        assert!(windows.len() > 1, "searching at start");
+        let r = c
+            .second_look(&det(1500.3, 300.7, 16.0), &windows)
+            .expect("a second look");
+        assert_eq!((r.w, r.h), (224, 224));
+        assert!(
+            (r.x as f64 + 112.0 - 1500.3).abs() <= 1.0 && (r.y as f64 + 112.0 - 300.7).abs() <= 1.0
+        );
+        // 2a = 90 px asks for 360 px: under 2/3 of 448 it is not, so no second look.
+        assert!(c.second_look(&det(960.0, 540.0, 45.0), &windows).is_none());
+        assert!(c
+            .second_look(&det(960.0, 540.0, 16.0), &windows[..1])
+            .is_none());
     }
 }

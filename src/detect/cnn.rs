@@ -7,7 +7,8 @@
 //! channel before inference (§III-C), since the network was trained on green rings.
 
 use super::refine::{refine_ellipse, RefineParams};
-use super::{DetectError, Detector};
+use super::traditional::{TraditionalDetector, TraditionalParams};
+use super::{DetectError, Detector, Stage};
 use crate::types::{Detection, Ellipse, RgbImage};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -64,6 +65,20 @@ pub struct CnnParams {
     /// Sub-pixel refinement of the CNN's ellipse on the LED pixels (ours, beyond the paper).
     pub refine: bool,
     pub refine_params: RefineParams,
+    /// Where the refinement does not take (motion blur, a small blurred ring), fit the LED
+    /// pixels of the same ROI with the traditional detector and keep that fit when it agrees with
+    /// the CNN's ellipse (ours): the CNN says where, the fit says how large. Only with `refine`.
+    pub assist: bool,
+    /// Agreement gate of the assist: centre within this fraction of the CNN's a, and a and b
+    /// within it too.
+    pub assist_agree_fraction: f64,
+    /// The traditional detector's settings for the assist: `[detect.traditional]`, set by whoever
+    /// builds the detector from a configuration (not a key of its own).
+    #[serde(skip)]
+    pub assist_params: TraditionalParams,
+    /// The 1-σ error of the CNN's own a, as a fraction of a, stated with an ellipse neither the
+    /// refinement nor the assist replaced: the range filter weighs such a measurement less.
+    pub cnn_size_sigma_rel: f64,
 }
 
 impl Default for CnnParams {
@@ -74,6 +89,10 @@ impl Default for CnnParams {
             led_colour: LedColour::Green,
             refine: true,
             refine_params: RefineParams::default(),
+            assist: true,
+            assist_agree_fraction: 0.3,
+            assist_params: TraditionalParams::default(),
+            cnn_size_sigma_rel: 0.08,
         }
     }
 }
@@ -85,8 +104,12 @@ pub struct CnnDetector {
     plan: Plan,
     side: usize,
     params: CnnParams,
+    /// The traditional detector of the assist (None when `assist` is off).
+    assist: Option<TraditionalDetector>,
     /// The unrefined answer of the last call (for reports comparing CNN-only and refined).
     last_raw: Option<Detection>,
+    /// How the last call's ellipse was obtained.
+    last_stage: Option<Stage>,
 }
 
 fn load_err(name: &str, e: impl std::fmt::Display) -> DetectError {
@@ -104,6 +127,20 @@ impl CnnDetector {
                 name: "presence_threshold",
                 value: params.presence_threshold.to_string(),
                 allowed: "at least 0 and below 1",
+            });
+        }
+        if !(params.assist_agree_fraction > 0.0 && params.assist_agree_fraction <= 1.0) {
+            return Err(DetectError::InvalidParameter {
+                name: "assist_agree_fraction",
+                value: params.assist_agree_fraction.to_string(),
+                allowed: "above 0 and at most 1",
+            });
+        }
+        if !(params.cnn_size_sigma_rel.is_finite() && params.cnn_size_sigma_rel >= 0.0) {
+            return Err(DetectError::InvalidParameter {
+                name: "cnn_size_sigma_rel",
+                value: params.cnn_size_sigma_rel.to_string(),
+                allowed: "a number at least 0",
             });
         }
         let path = match &params.model {
@@ -155,6 +192,11 @@ impl CnnDetector {
             ));
         }
         let side = shape[2];
+        let assist = if params.assist {
+            Some(TraditionalDetector::new(params.assist_params.clone())?)
+        } else {
+            None
+        };
         let plan = model
             .with_input_fact(0, f32::fact([1, 3, side, side]).into())
             .and_then(|m| m.into_optimized())
@@ -164,7 +206,9 @@ impl CnnDetector {
             plan,
             side,
             params,
+            assist,
             last_raw: None,
+            last_stage: None,
         };
         // One run now, so a model with the wrong output fails at load, not mid-flight.
         let probe = RgbImage::new(side as u32, side as u32);
@@ -240,6 +284,42 @@ impl CnnDetector {
     }
 }
 
+/// The assist: the traditional fit on `roi` (LED colour swapped into green), when it agrees with
+/// the CNN's `e` within `p.assist_agree_fraction · e.a` on centre, a and b; refined on the LED
+/// pixels from there when that takes.
+pub fn assisted_fit(
+    det: &mut TraditionalDetector,
+    p: &CnnParams,
+    roi: &RgbImage,
+    e: &Ellipse,
+) -> Option<Ellipse> {
+    let fit = match p.led_colour {
+        LedColour::Green => det.detect(roi)?,
+        c => det.detect(&swap_into_green(roi, c))?,
+    }
+    .ellipse;
+    let tol = p.assist_agree_fraction * e.a;
+    let dc = ((fit.u - e.u).powi(2) + (fit.v - e.v).powi(2)).sqrt();
+    if dc > tol || (fit.a - e.a).abs() > tol || (fit.b - e.b).abs() > tol {
+        return None;
+    }
+    Some(refine_ellipse(roi, &fit, p.led_colour, &p.refine_params).unwrap_or(fit))
+}
+
+/// A copy of `img` with the LED colour's channel and green exchanged.
+fn swap_into_green(img: &RgbImage, colour: LedColour) -> RgbImage {
+    let ch = match colour {
+        LedColour::Green => return img.clone(),
+        LedColour::Red => 0,
+        LedColour::Blue => 2,
+    };
+    let mut out = img.clone();
+    for p in out.pixels_mut() {
+        p.0.swap(1, ch);
+    }
+    out
+}
+
 /// Pads a non-square image to a square with black at the right or bottom, so the ellipse maps
 /// back by scale alone.
 fn square(img: &RgbImage) -> std::borrow::Cow<'_, RgbImage> {
@@ -263,25 +343,50 @@ impl Detector for CnnDetector {
         let (p, e) = self.infer(&sq).ok()?;
         if p < self.params.presence_threshold {
             self.last_raw = None;
+            self.last_stage = None;
             return None;
         }
         let raw = Detection {
             ellipse: e,
             score: p,
+            size_sigma_rel: self.params.cnn_size_sigma_rel,
         };
         self.last_raw = Some(raw);
-        if !self.params.refine {
-            return Some(raw);
-        }
-        let refined = refine_ellipse(roi, &e, self.params.led_colour, &self.params.refine_params);
+        let refined = self
+            .params
+            .refine
+            .then(|| refine_ellipse(roi, &e, self.params.led_colour, &self.params.refine_params))
+            .flatten();
+        let (ellipse, stage) = match refined {
+            Some(r) => (r, Stage::Refined),
+            None => match self
+                .assist
+                .as_mut()
+                .filter(|_| self.params.refine)
+                .and_then(|d| assisted_fit(d, &self.params, roi, &e))
+            {
+                Some(a) => (a, Stage::Assisted),
+                None => (e, Stage::Cnn),
+            },
+        };
+        self.last_stage = Some(stage);
         Some(Detection {
-            ellipse: refined.unwrap_or(e),
+            ellipse,
             score: p,
+            size_sigma_rel: if stage == Stage::Cnn {
+                self.params.cnn_size_sigma_rel
+            } else {
+                0.0
+            },
         })
     }
 
     fn unrefined(&self) -> Option<Detection> {
         self.last_raw
+    }
+
+    fn stage(&self) -> Option<Stage> {
+        self.last_stage
     }
 }
 
@@ -292,4 +397,72 @@ pub fn check_model(path: &Path) -> Result<(), DetectError> {
         ..CnnParams::default()
     })
     .map(|_| ())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A ring of 56 glowing LED beads in channel `ch` (the others at 40 % of it) on a grey wall.
+    fn ring(e: &Ellipse, w: u32, ch: usize) -> RgbImage {
+        let mut img = RgbImage::from_pixel(w, w, image::Rgb([40, 45, 50]));
+        let (sp, cp) = e.phi.sin_cos();
+        let beads: Vec<(f64, f64)> = (0..56)
+            .map(|k| {
+                let t = std::f64::consts::TAU * k as f64 / 56.0;
+                let (lx, ly) = (e.a * t.cos(), e.b * t.sin());
+                (e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly)
+            })
+            .collect();
+        for (x, y, px) in img.enumerate_pixels_mut() {
+            let (fx, fy) = (x as f64 + 0.5, y as f64 + 0.5);
+            let g: f64 = beads
+                .iter()
+                .map(|&(bx, by)| 260.0 * (-((fx - bx).powi(2) + (fy - by).powi(2)) / 5.12).exp())
+                .sum();
+            for (i, v) in px.0.iter_mut().enumerate() {
+                let k = if i == ch { 1.0 } else { 0.4 };
+                *v = (*v as f64 + k * g).min(255.0) as u8;
+            }
+        }
+        img
+    }
+
+    fn assist(colour: LedColour, img: &RgbImage, guess: &Ellipse) -> Option<Ellipse> {
+        let p = CnnParams {
+            led_colour: colour,
+            ..CnnParams::default()
+        };
+        let mut det = TraditionalDetector::new(p.assist_params.clone()).expect("defaults valid");
+        assisted_fit(&mut det, &p, img, guess)
+    }
+
+    /// The CNN's coarse guess (centre 9 px off, a 12 % long) is replaced by the fit of the LED
+    /// pixels: centre, a and b within 0.3 px of the drawn ring.
+    #[test]
+    fn the_assist_replaces_a_coarse_guess_with_the_fit() {
+        let truth = Ellipse::normalised(210.4, 236.8, 80.3, 35.6, 0.4);
+        let guess = Ellipse::normalised(218.0, 232.0, 90.0, 32.0, 0.3);
+        for (colour, ch) in [(LedColour::Green, 1), (LedColour::Red, 0)] {
+            let r = assist(colour, &ring(&truth, 448, ch), &guess).expect("assisted");
+            let dc = ((r.u - truth.u).powi(2) + (r.v - truth.v).powi(2)).sqrt();
+            assert!(dc < 0.3, "{colour:?} {r:?}");
+            assert!(
+                (r.a - truth.a).abs() < 0.3 && (r.b - truth.b).abs() < 0.3,
+                "{colour:?} {r:?}"
+            );
+        }
+    }
+
+    /// A fit that disagrees with the CNN (another ring, half the size) is not taken, nor is a
+    /// ring in a colour other than the configured one.
+    #[test]
+    fn the_assist_refuses_a_fit_that_disagrees() {
+        let truth = Ellipse::normalised(224.0, 224.0, 40.0, 30.0, 0.0);
+        let img = ring(&truth, 448, 1);
+        let far = Ellipse::normalised(224.0, 224.0, 80.0, 60.0, 0.0);
+        assert!(assist(LedColour::Green, &img, &far).is_none());
+        assert!(assist(LedColour::Blue, &img, &truth).is_none());
+        assert!(assist(LedColour::Green, &img, &truth).is_some());
+    }
 }

@@ -7,6 +7,7 @@ pub mod resize;
 pub mod traditional;
 
 use crate::types::{Detection, RgbImage};
+use serde::Serialize;
 
 /// Errors of the detection stage.
 #[derive(Debug, thiserror::Error)]
@@ -31,4 +32,20 @@ pub trait Detector: Send {
     fn unrefined(&self) -> Option<Detection> {
         None
     }
+    /// For detectors with a refinement step: where the last detection's ellipse came from.
+    fn stage(&self) -> Option<Stage> {
+        None
+    }
+}
+
+/// Where a detection's ellipse came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    /// The sub-pixel refinement of the CNN's ellipse took.
+    Refined,
+    /// The refinement did not take; the traditional fit on the ROI agreed with the CNN.
+    Assisted,
+    /// Neither: the CNN's own ellipse.
+    Cnn,
 }

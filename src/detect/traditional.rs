@@ -364,6 +364,7 @@ impl Detector for TraditionalDetector {
         best.map(|s| Detection {
             ellipse: s.ellipse,
             score: s.score,
+            size_sigma_rel: 0.0,
         })
     }
 }

@@ -257,7 +257,9 @@ impl Localiser {
             e.diameter(),
             hfov,
         );
-        let size_var = (rho_meas * self.p.size_sigma_px / e.a.max(1.0)).powi(2);
+        let size_var = (rho_meas * self.p.size_sigma_px / e.a.max(1.0))
+            .max(rho_meas * det.size_sigma_rel)
+            .powi(2);
         let (rho, rho_var) = match &mut self.filter {
             Filter::None => (rho_meas, size_var),
             Filter::Butterworth(lp) => (lp.step(rho_meas, dt_meas), size_var),
@@ -268,7 +270,7 @@ impl Localiser {
                     axis_ratio: if e.a > 0.0 { e.b / e.a } else { 1.0 },
                     elevation_rad: el,
                 };
-                let r = pf.step(&obs, dt_meas);
+                let r = pf.step_with_floor(&obs, dt_meas, rho_meas * det.size_sigma_rel);
                 (r, pf.variance().unwrap_or(size_var))
             }
         };

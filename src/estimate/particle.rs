@@ -280,6 +280,12 @@ impl ParticleFilter {
     /// instead. Returns the estimate of ρ. A non-finite `obs.rho` is no measurement (prediction
     /// only); a non-finite or non-positive `dt` is taken as `dt_ref`.
     pub fn step(&mut self, obs: &Observation, dt: f64) -> f64 {
+        self.step_with_floor(obs, dt, 0.0)
+    }
+
+    /// As [`ParticleFilter::step`], the measurement's σ at least `sigma_floor` metres (the
+    /// detector's own size uncertainty, when it states one).
+    pub fn step_with_floor(&mut self, obs: &Observation, dt: f64, sigma_floor: f64) -> f64 {
         if !obs.rho.is_finite() {
             return self.predict_only(dt).unwrap_or(f64::NAN);
         }
@@ -288,7 +294,7 @@ impl ParticleFilter {
             return obs.rho;
         }
         self.predict(dt);
-        self.update(obs.rho, self.rule.sigma(obs));
+        self.update(obs.rho, self.rule.sigma(obs).max(sigma_floor));
         self.resample();
         self.estimate.unwrap_or(obs.rho)
     }
@@ -503,6 +509,24 @@ mod tests {
         // The resampled set's plain mean is the weighted mean up to resampling noise.
         let plain = pf.rho_particles().iter().sum::<f64>() / 2000.0;
         assert!((plain - mean).abs() < 0.05, "{plain} vs {mean}");
+    }
+
+    /// A detector's stated size uncertainty floors the measurement's σ: settled at 10 m, one
+    /// 12 m measurement pulls the estimate by less than half as far with a 3 m floor as with the
+    /// rule's 0.5 m, and a floor below the rule's σ changes nothing.
+    #[test]
+    fn a_sigma_floor_weighs_a_coarse_measurement_less() {
+        let run = |floor: f64| {
+            let mut pf = ParticleFilter::new(PfParams::default(), SigmaRule::Fixed(0.5), 3);
+            for _ in 0..30 {
+                pf.step(&obs(10.0, 0.0), 0.125);
+            }
+            pf.step_with_floor(&obs(12.0, 0.0), 0.125, floor) - 10.0
+        };
+        let (sharp, coarse, low) = (run(0.0), run(3.0), run(0.2));
+        assert!(sharp > 0.2, "the rule's σ follows the measurement: {sharp}");
+        assert!(coarse < 0.5 * sharp, "floored {coarse} vs {sharp}");
+        assert_eq!(low, sharp);
     }
 
     #[test]

@@ -274,6 +274,7 @@ mod tests {
             detection: Some(Detection {
                 ellipse: Ellipse::normalised(160.0, 120.0, 50.0, 30.0, 0.3),
                 score: 0.9,
+                size_sigma_rel: 0.0,
             }),
             rois: vec![Roi {
                 x: 10,

@@ -661,8 +661,13 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
 
                     maybe_hang(&cfg, "detect", clock.as_ref(), &mut hung[0], &sh.stop);
                     let rois = controller.plan(frame.t_s, &pose);
-                    let detection =
-                        crate::sim::runner::detect_in_rois(detector.as_mut(), &frame.image, &rois);
+                    let detection = crate::sim::runner::detect_with_second_look(
+                        detector.as_mut(),
+                        &frame.image,
+                        &rois,
+                        &controller,
+                    )
+                    .map(|(d, _, _)| d);
                     health.beat("detect");
 
                     maybe_hang(&cfg, "control", clock.as_ref(), &mut hung[1], &sh.stop);

@@ -36,7 +36,7 @@ pub fn write_all(dir: &Path, run: &SimRun, report: &Report) -> Result<Vec<PathBu
         let f = fs::File::create(&csv).map_err(io(&csv))?;
         let mut w = BufWriter::new(f);
         let mut header = String::from(
-            "frame,t_s,processed,mode,windows,pan_rad,tilt_rad,zoom_state,true_pan_rad,true_tilt_rad,true_hfov_rad,true_x_m,true_y_m,true_z_m,true_u_px,true_v_px,true_d_px,present,u_px,v_px,a_px,b_px,phi_rad,score",
+            "frame,t_s,processed,mode,windows,pan_rad,tilt_rad,zoom_state,true_pan_rad,true_tilt_rad,true_hfov_rad,true_x_m,true_y_m,true_z_m,true_u_px,true_v_px,true_d_px,present,u_px,v_px,a_px,b_px,phi_rad,score,stage",
         );
         for (i, _) in run.rows.iter().enumerate() {
             header.push_str(&format!(",c{i}_x_m,c{i}_y_m,c{i}_z_m,c{i}_rho_m"));
@@ -81,6 +81,12 @@ pub fn write_all(dir: &Path, run: &SimRun, report: &Report) -> Result<Vec<PathBu
                 )),
                 None => line.push_str(",0,,,,,,"),
             }
+            line.push_str(match fr.stage {
+                Some(crate::detect::Stage::Refined) => ",refined",
+                Some(crate::detect::Stage::Assisted) => ",assisted",
+                Some(crate::detect::Stage::Cnn) => ",cnn",
+                None => ",",
+            });
             for e in &fr.estimates {
                 match e {
                     Some(e) => line.push_str(&format!(

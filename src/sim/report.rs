@@ -3,6 +3,7 @@
 
 use super::runner::{FrameRecord, PtzRunStats, SimRun};
 use crate::control::Mode;
+use crate::detect::Stage;
 use crate::geometry;
 use serde::Serialize;
 
@@ -31,6 +32,16 @@ pub struct DetectionReport {
     pub size_error_median_px: Option<f64>,
     /// The same before refinement (the CNN alone), when the detector refines.
     pub size_error_median_unrefined_px: Option<f64>,
+    /// Where the ellipses of the correct detections came from, when the detector refines.
+    pub stages: Option<StageCounts>,
+}
+
+/// Correct detections by the stage that gave their ellipse.
+#[derive(Debug, Clone, Default, Serialize, PartialEq)]
+pub struct StageCounts {
+    pub refined: usize,
+    pub assisted: usize,
+    pub cnn_only: usize,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -101,6 +112,8 @@ fn detection_report(
     let mut false_det = 0;
     let mut size_err = Vec::new();
     let mut size_err_raw = Vec::new();
+    let mut stages = StageCounts::default();
+    let mut staged = false;
     for f in frames.iter().filter(|f| f.processed) {
         let det = pick(f);
         let truth = f
@@ -115,6 +128,14 @@ fn detection_report(
                     size_err.push((det.ellipse.a - d / 2.0).abs());
                     if let Some(raw) = f.unrefined_detection.filter(|_| unrefined) {
                         size_err_raw.push((raw.ellipse.a - d / 2.0).abs());
+                    }
+                    if let Some(st) = f.stage.filter(|_| unrefined) {
+                        staged = true;
+                        match st {
+                            Stage::Refined => stages.refined += 1,
+                            Stage::Assisted => stages.assisted += 1,
+                            Stage::Cnn => stages.cnn_only += 1,
+                        }
                     }
                 } else {
                     false_det += 1;
@@ -133,6 +154,7 @@ fn detection_report(
         false_detections: false_det,
         size_error_median_px: median(&mut size_err),
         size_error_median_unrefined_px: median(&mut size_err_raw),
+        stages: staged.then_some(stages),
     }
 }
 
@@ -298,6 +320,13 @@ impl Report {
                 .map(|v| format!(" ({v:.2} px before refinement)"))
                 .unwrap_or_default()
         );
+        if let Some(c) = &d.stages {
+            let _ = writeln!(
+                s,
+                "  ellipse from: refinement {}, traditional fit agreeing with the CNN {}, CNN alone {}",
+                c.refined, c.assisted, c.cnn_only
+            );
+        }
         if let Some(d) = &self.shadow_detection {
             let _ = writeln!(
                 s,

@@ -12,7 +12,7 @@ use crate::clock::{Clock, ManualClock};
 use crate::control::{Controller, ControllerParams, Mode};
 use crate::detect::cnn::{CnnDetector, CnnParams};
 use crate::detect::traditional::{TraditionalDetector, TraditionalParams};
-use crate::detect::Detector;
+use crate::detect::{Detector, Stage};
 use crate::estimate::localiser::{
     DirectionModel, Estimate, HfovSource, Localiser, LocaliserParams, RangeFilter,
 };
@@ -101,7 +101,7 @@ impl Default for SimOptions {
             fps: 12.5,
             seed: 1,
             frames: None,
-            detector: DetectorChoice::Traditional,
+            detector: DetectorChoice::Cnn,
             output_filter: RangeFilter::ApfEccentric,
             width: 1920,
             height: 1080,
@@ -162,6 +162,8 @@ pub struct FrameRecord {
     pub detection: Option<Detection>,
     /// The driving detector's answer before refinement (the CNN alone), when it refines.
     pub unrefined_detection: Option<Detection>,
+    /// Where the driving detector's ellipse came from, when it refines.
+    pub stage: Option<Stage>,
     pub shadow_detection: Option<Detection>,
     /// One entry per report row, then the "traditional + BW" chain and the unrefined chain.
     pub estimates: Vec<Option<Estimate>>,
@@ -195,32 +197,53 @@ pub struct PtzRunStats {
 fn make_detector(choice: DetectorChoice, o: &SimOptions) -> Result<Box<dyn Detector>, SimError> {
     Ok(match choice {
         DetectorChoice::Traditional => Box::new(TraditionalDetector::new(o.traditional.clone())?),
-        DetectorChoice::Cnn => Box::new(CnnDetector::new(o.cnn.clone())?),
+        DetectorChoice::Cnn => Box::new(CnnDetector::new(CnnParams {
+            assist_params: o.traditional.clone(),
+            ..o.cnn.clone()
+        })?),
     })
 }
 
 /// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
 pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) -> Option<Detection> {
-    detect_in_rois_unrefined(det, image, rois).map(|(d, _)| d)
+    detect_in_rois_unrefined(det, image, rois).map(|(d, _, _)| d)
 }
 
-/// As [`detect_in_rois`], with the detector's unrefined answer for the same ROI.
+/// [`detect_in_rois_unrefined`], then, when the search's windows found the marker, a second look
+/// in the ROI [`Controller::second_look`] gives (kept when it finds the marker there too).
+pub fn detect_with_second_look(
+    det: &mut dyn Detector,
+    image: &RgbImage,
+    rois: &[Roi],
+    controller: &Controller,
+) -> Option<Found> {
+    let first = detect_in_rois_unrefined(det, image, rois)?;
+    match controller.second_look(&first.0, rois) {
+        Some(roi) => detect_in_rois_unrefined(det, image, &[roi]).or(Some(first)),
+        None => Some(first),
+    }
+}
+
+/// What the best ROI gave: the detection, the detector's unrefined answer and its stage.
+pub type Found = (Detection, Option<Detection>, Option<Stage>);
+
+/// As [`detect_in_rois`], with the detector's unrefined answer and stage for the same ROI.
 pub fn detect_in_rois_unrefined(
     det: &mut dyn Detector,
     image: &RgbImage,
     rois: &[Roi],
-) -> Option<(Detection, Option<Detection>)> {
-    let mut best: Option<(Detection, Option<Detection>)> = None;
+) -> Option<Found> {
+    let mut best: Option<Found> = None;
     let to_frame = |d: Detection, roi: &Roi| Detection {
         ellipse: d.ellipse.translated(roi.x as f64, roi.y as f64),
-        score: d.score,
+        ..d
     };
     for roi in rois {
         let crop = roi.crop(image);
         if let Some(d) = det.detect(&crop) {
             let d = to_frame(d, roi);
-            if best.is_none_or(|(b, _)| d.score > b.score) {
-                best = Some((d, det.unrefined().map(|r| to_frame(r, roi))));
+            if best.is_none_or(|(b, _, _)| d.score > b.score) {
+                best = Some((d, det.unrefined().map(|r| to_frame(r, roi)), det.stage()));
             }
         }
     }
@@ -370,6 +393,7 @@ pub fn run(
             windows: 0,
             detection: None,
             unrefined_detection: None,
+            stage: None,
             shadow_detection: None,
             estimates: vec![None; rows.len() + 2],
             pipeline_wall_s: 0.0,
@@ -434,9 +458,10 @@ pub fn run(
             continue;
         };
         let rois = controller.plan(t_exp, &pose);
-        let found = detect_in_rois_unrefined(detector.as_mut(), &image, &rois);
-        let detection = found.map(|(d, _)| d);
-        let unrefined = found.and_then(|(_, r)| r);
+        let found = detect_with_second_look(detector.as_mut(), &image, &rois, &controller);
+        let detection = found.map(|(d, _, _)| d);
+        let unrefined = found.and_then(|(_, r, _)| r);
+        rec.stage = found.and_then(|(_, _, s)| s);
         let shadow_detection = shadow
             .as_mut()
             .and_then(|s| detect_in_rois(s.as_mut(), &image, &rois));
