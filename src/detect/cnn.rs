@@ -402,31 +402,7 @@ pub fn check_model(path: &Path) -> Result<(), DetectError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// A ring of 56 glowing LED beads in channel `ch` (the others at 40 % of it) on a grey wall.
-    fn ring(e: &Ellipse, w: u32, ch: usize) -> RgbImage {
-        let mut img = RgbImage::from_pixel(w, w, image::Rgb([40, 45, 50]));
-        let (sp, cp) = e.phi.sin_cos();
-        let beads: Vec<(f64, f64)> = (0..56)
-            .map(|k| {
-                let t = std::f64::consts::TAU * k as f64 / 56.0;
-                let (lx, ly) = (e.a * t.cos(), e.b * t.sin());
-                (e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly)
-            })
-            .collect();
-        for (x, y, px) in img.enumerate_pixels_mut() {
-            let (fx, fy) = (x as f64 + 0.5, y as f64 + 0.5);
-            let g: f64 = beads
-                .iter()
-                .map(|&(bx, by)| 260.0 * (-((fx - bx).powi(2) + (fy - by).powi(2)) / 5.12).exp())
-                .sum();
-            for (i, v) in px.0.iter_mut().enumerate() {
-                let k = if i == ch { 1.0 } else { 0.4 };
-                *v = (*v as f64 + k * g).min(255.0) as u8;
-            }
-        }
-        img
-    }
+    use crate::detect::refine::tests::ring_in as ring;
 
     fn assist(colour: LedColour, img: &RgbImage, guess: &Ellipse) -> Option<Ellipse> {
         let p = CnnParams {

@@ -228,11 +228,12 @@ pub fn refine_ellipse(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    /// A ring of glowing LED beads, drawn with known sub-pixel geometry.
-    fn ring(e: &Ellipse, w: u32) -> RgbImage {
+    /// A ring of 56 glowing LED beads in channel `ch` (the others at 40 % of it) on a grey wall,
+    /// drawn with known sub-pixel geometry.
+    pub(crate) fn ring_in(e: &Ellipse, w: u32, ch: usize) -> RgbImage {
         let mut img = RgbImage::from_pixel(w, w, image::Rgb([40, 45, 50]));
         let (sp, cp) = e.phi.sin_cos();
         let beads: Vec<(f64, f64)> = (0..56)
@@ -242,21 +243,26 @@ mod tests {
                 (e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly)
             })
             .collect();
-        for y in 0..w {
-            for x in 0..w {
-                let (fx, fy) = (x as f64 + 0.5, y as f64 + 0.5);
-                let mut g: f64 = 0.0;
-                for &(bx, by) in &beads {
-                    let d2 = (fx - bx).powi(2) + (fy - by).powi(2);
-                    g += 260.0 * (-d2 / (2.0 * 1.6f64.powi(2))).exp();
-                }
-                let px = img.get_pixel_mut(x, y);
-                px.0[1] = (px.0[1] as f64 + g).min(255.0) as u8;
-                px.0[0] = (px.0[0] as f64 + 0.4 * g).min(255.0) as u8;
-                px.0[2] = (px.0[2] as f64 + 0.4 * g).min(255.0) as u8;
+        for (x, y, px) in img.enumerate_pixels_mut() {
+            let (fx, fy) = (x as f64 + 0.5, y as f64 + 0.5);
+            let g: f64 = beads
+                .iter()
+                .map(|&(bx, by)| {
+                    260.0
+                        * (-((fx - bx).powi(2) + (fy - by).powi(2)) / (2.0 * 1.6f64.powi(2))).exp()
+                })
+                .sum();
+            for (i, v) in px.0.iter_mut().enumerate() {
+                let k = if i == ch { 1.0 } else { 0.4 };
+                *v = (*v as f64 + k * g).min(255.0) as u8;
             }
         }
         img
+    }
+
+    /// A green ring.
+    fn ring(e: &Ellipse, w: u32) -> RgbImage {
+        ring_in(e, w, 1)
     }
 
     /// Refines `guess` on a drawn `truth`: centre and b within 0.3 px, a within `a_tol` px.
