@@ -350,9 +350,11 @@ fn fault_runs_survive_say_so_and_lose_no_log_line() {
         .map(|l| l["frame_index"].as_u64().unwrap())
         .collect();
     assert!(idx.windows(2).all(|w| w[1] > w[0]), "{idx:?}");
-    // Estimates before the stall; frames kept being processed after it (at most 25 frames are
-    // exposed before the stall at 2 s). Re-acquiring a drone that moved on during a 5 s blackout
-    // is the search's job and not asserted here.
+    // Estimates before the stall; frames kept being processed after it: at most 25 frames are
+    // exposed before the stall at 2 s (12.5 fps), so a 26th frame was processed after it. How
+    // many more depends on how fast this machine renders the simulator in a debug build (31 to
+    // 80 measured), so the bound is the count that proves it, not a rate. Re-acquiring a drone
+    // that moved on during a 5 s blackout is the search's job and not asserted here.
     let t: Vec<f64> = lines
         .iter()
         .map(|l| l["t_mono_s"].as_f64().unwrap())
@@ -360,7 +362,7 @@ fn fault_runs_survive_say_so_and_lose_no_log_line() {
     assert!(t.iter().any(|t| *t < 2.0), "{t:?}");
     let frames = count_before(&summary, "frames");
     assert!(
-        frames > 35,
+        frames > 25,
         "{frames} frames processed: the pipeline must go on after the stall"
     );
     let _ = std::fs::remove_dir_all(&dir);
