@@ -139,20 +139,37 @@ fn ridge_points_in(
         if !ok {
             continue;
         }
-        let floor = prof.iter().cloned().fold(f64::INFINITY, f64::min);
-        let peak = prof.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        if peak - floor < p.min_prominence {
+        // A ridge, not an edge: the peak must stand above the profile on both of its sides. In
+        // sunlight a bright sky beside the drone's dark body is a step as tall as an LED's glow,
+        // and the LEDs it hides would otherwise put their points on that step.
+        let (ipeak, peak) =
+            prof.iter()
+                .cloned()
+                .enumerate()
+                .fold(
+                    (0, f64::NEG_INFINITY),
+                    |m, (i, v)| if v > m.1 { (i, v) } else { m },
+                );
+        let low = |s: &[f64]| s.iter().cloned().fold(f64::INFINITY, f64::min);
+        let base = low(&prof[..=ipeak]).max(low(&prof[ipeak..]));
+        if peak - base < p.min_prominence {
             continue;
         }
-        // Centroid of the part of the profile above half its prominence: the line's centre.
-        let thr = floor + 0.5 * (peak - floor);
+        // Centroid of the run around the peak above half its prominence: the line's centre.
+        let thr = base + 0.5 * (peak - base);
+        let first = prof[..ipeak]
+            .iter()
+            .rposition(|&v| v <= thr)
+            .map_or(0, |i| i + 1);
+        let last = prof[ipeak..]
+            .iter()
+            .position(|&v| v <= thr)
+            .map_or(prof.len(), |i| ipeak + i);
         let (mut sw, mut ss) = (0.0, 0.0);
-        for (i, &v) in prof.iter().enumerate() {
-            if v > thr {
-                let w = v - thr;
-                sw += w;
-                ss += w * (-inner + i as f64 * step);
-            }
+        for (i, &v) in prof.iter().enumerate().take(last).skip(first) {
+            let w = v - thr;
+            sw += w;
+            ss += w * (-inner + i as f64 * step);
         }
         if sw > 0.0 {
             let s = ss / sw;
@@ -303,6 +320,37 @@ pub(crate) mod tests {
         // 35 px inside the ring: beyond the first pass's reach (0.3·a = 18 px) and the gate.
         let guess = Ellipse::normalised(220.0, 230.0, 60.0, 40.0, 0.0);
         assert!(refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default()).is_none());
+    }
+
+    /// Outdoors: a green ring against a bright sky, the drone's dark body hiding the middle of
+    /// its lower arc and reaching below it. Where the LEDs are hidden, each profile runs from
+    /// sky onto the body: a step as tall as the LEDs' prominence, which must not become a point
+    /// (it pulled refined ellipses 7 px down and b 50 % wide in the simulator's outdoor square).
+    #[test]
+    fn refinement_ignores_the_edge_of_a_dark_body_against_the_sky() {
+        let truth = Ellipse::normalised(224.0, 200.0, 100.0, 35.0, 0.0);
+        let mut img = ring(&truth, 448);
+        for (x, y, px) in img.enumerate_pixels_mut() {
+            let sky = [115.0, 125.0, 160.0];
+            let bg = [40.0, 45.0, 50.0];
+            for i in 0..3 {
+                px.0[i] = (px.0[i] as f64 - bg[i] + sky[i]).clamp(0.0, 255.0) as u8;
+            }
+            if (164..284).contains(&x) && (150..244).contains(&y) {
+                px.0 = [22, 22, 26];
+            }
+        }
+        let guess = Ellipse::normalised(226.0, 204.0, 94.0, 39.0, 0.02);
+        let r = refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default())
+            .expect("refined");
+        assert!(
+            (r.u - truth.u).abs() < 0.5 && (r.v - truth.v).abs() < 0.5,
+            "{r:?}"
+        );
+        assert!(
+            (r.a - truth.a).abs() < 0.5 && (r.b - truth.b).abs() < 0.5,
+            "{r:?}"
+        );
     }
 
     /// The CNN's typical miss on a simulator ROI: centre 12 px off, a 12 % short, a flat ring.
