@@ -96,10 +96,11 @@ pub fn ridge_points(
     p: &RefineParams,
 ) -> Vec<[f64; 2]> {
     let half = p.band_px.max(p.band_fraction * e.a);
-    ridge_points_in(img, e, colour, p, half, half)
+    ridge_points_in(img, e, colour, p, half, half, true)
 }
 
-/// As [`ridge_points`], each profile running from `inner` pixels inside to `outer` outside.
+/// As [`ridge_points`], each profile running from `inner` pixels inside to `outer` outside;
+/// `ridge` asks for a peak that falls on both of its sides.
 fn ridge_points_in(
     img: &RgbImage,
     e: &Ellipse,
@@ -107,6 +108,7 @@ fn ridge_points_in(
     p: &RefineParams,
     inner: f64,
     outer: f64,
+    ridge: bool,
 ) -> Vec<[f64; 2]> {
     let ch = channel_index(colour);
     let (sp, cp) = e.phi.sin_cos();
@@ -139,9 +141,12 @@ fn ridge_points_in(
         if !ok {
             continue;
         }
-        // A ridge, not an edge: the peak must stand above the profile on both of its sides. In
-        // sunlight a bright sky beside the drone's dark body is a step as tall as an LED's glow,
-        // and the LEDs it hides would otherwise put their points on that step.
+        // With `ridge`, a ridge and not an edge: the peak must also stand above the profile on
+        // its lower side, by a quarter of its prominence. In sunlight a bright sky beside the
+        // drone's dark body is a step as tall as an LED's glow, and the LEDs it hides would
+        // otherwise put their points on that step. Without (the first pass, from a coarse
+        // guess), a line beyond the profile's end still shows as a peak there and pulls the
+        // next pass towards it.
         let (ipeak, peak) =
             prof.iter()
                 .cloned()
@@ -151,8 +156,10 @@ fn ridge_points_in(
                     |m, (i, v)| if v > m.1 { (i, v) } else { m },
                 );
         let low = |s: &[f64]| s.iter().cloned().fold(f64::INFINITY, f64::min);
-        let base = low(&prof[..=ipeak]).max(low(&prof[ipeak..]));
-        if peak - base < p.min_prominence {
+        let (before, after) = (low(&prof[..=ipeak]), low(&prof[ipeak..]));
+        let floor = before.min(after);
+        let base = if ridge { before.max(after) } else { floor };
+        if peak - floor < p.min_prominence || peak - base < RIDGE_DROP * (peak - floor) {
             continue;
         }
         // Centroid of the run around the peak above half its prominence: the line's centre.
@@ -178,6 +185,9 @@ fn ridge_points_in(
     }
     points
 }
+
+/// How far, as a fraction of its prominence, a profile's peak must stand above its lower side.
+const RIDGE_DROP: f64 = 0.25;
 
 /// A direct fit that drops points beyond max(1 px, 2.5 × the median distance) and fits again,
 /// up to three times; returns the fit and the points it kept.
@@ -218,20 +228,19 @@ pub fn refine_ellipse(
         return None;
     }
     // A wide first pass around the CNN's ellipse, then two narrow ones around the last fit; each
-    // fit drops the points far from it (the drone's body, a leg's glint) and fits again.
-    let mut cur = *e;
-    for pass in 0..3 {
-        let pts = if pass == 0 {
-            let wide = p.band_px.max(p.capture_fraction * e.a);
-            ridge_points_in(img, &cur, colour, p, wide.min(0.8 * e.b).max(1.0), wide)
-        } else {
-            ridge_points(img, &cur, colour, p)
-        };
-        let (fit, kept) = trimmed_fit(&pts)?;
-        if (kept.len() as f64) < p.min_support * p.samples as f64 {
-            return None;
-        }
-        if pass > 0 && residual_px(&fit, &kept) > p.max_residual_px {
+    // fit drops the points far from it (the drone's body, a leg's glint) and fits again. The
+    // first pass asks for ridges, and where too few show (a guess so coarse that the line lies
+    // beyond the profiles' ends) takes one-sided peaks instead.
+    let supported = |pts: &[[f64; 2]]| {
+        trimmed_fit(pts).filter(|(_, kept)| kept.len() as f64 >= p.min_support * p.samples as f64)
+    };
+    let wide = p.band_px.max(p.capture_fraction * e.a);
+    let inner = wide.min(0.8 * e.b).max(1.0);
+    let (mut cur, _) = supported(&ridge_points_in(img, e, colour, p, inner, wide, true))
+        .or_else(|| supported(&ridge_points_in(img, e, colour, p, inner, wide, false)))?;
+    for _ in 1..3 {
+        let (fit, kept) = supported(&ridge_points(img, &cur, colour, p))?;
+        if residual_px(&fit, &kept) > p.max_residual_px {
             return None;
         }
         cur = fit;
