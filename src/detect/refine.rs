@@ -293,15 +293,19 @@ pub(crate) mod tests {
 
     /// Refines `guess` on a drawn `truth`: centre and b within 0.3 px, a within `a_tol` px.
     fn assert_refines_to(truth: Ellipse, guess: Ellipse, a_tol: f64) {
-        let img = ring(&truth, 448);
-        let r = refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default())
+        assert_refines_in(&ring(&truth, 448), truth, guess, a_tol, 0.3);
+    }
+
+    /// Refines `guess` on `img`: centre and b within `tol` px of `truth`, a within `a_tol` px.
+    fn assert_refines_in(img: &RgbImage, truth: Ellipse, guess: Ellipse, a_tol: f64, tol: f64) {
+        let r = refine_ellipse(img, &guess, LedColour::Green, &RefineParams::default())
             .expect("refined");
         assert!(
-            (r.u - truth.u).abs() < 0.3 && (r.v - truth.v).abs() < 0.3,
+            (r.u - truth.u).abs() < tol && (r.v - truth.v).abs() < tol,
             "{r:?}"
         );
         assert!(
-            (r.a - truth.a).abs() < a_tol && (r.b - truth.b).abs() < 0.3,
+            (r.a - truth.a).abs() < a_tol && (r.b - truth.b).abs() < tol,
             "{r:?}"
         );
     }
@@ -334,7 +338,8 @@ pub(crate) mod tests {
     /// Outdoors: a green ring against a bright sky, the drone's dark body hiding the middle of
     /// its lower arc and reaching below it. Where the LEDs are hidden, each profile runs from
     /// sky onto the body: a step as tall as the LEDs' prominence, which must not become a point
-    /// (it pulled refined ellipses 7 px down and b 50 % wide in the simulator's outdoor square).
+    /// (it pulled refined ellipses 7 px down and b 50 % wide in the simulator's outdoor square;
+    /// here the refinement refused the ring before the ridge test).
     #[test]
     fn refinement_ignores_the_edge_of_a_dark_body_against_the_sky() {
         let truth = Ellipse::normalised(224.0, 200.0, 100.0, 35.0, 0.0);
@@ -350,16 +355,7 @@ pub(crate) mod tests {
             }
         }
         let guess = Ellipse::normalised(226.0, 204.0, 94.0, 39.0, 0.02);
-        let r = refine_ellipse(&img, &guess, LedColour::Green, &RefineParams::default())
-            .expect("refined");
-        assert!(
-            (r.u - truth.u).abs() < 0.5 && (r.v - truth.v).abs() < 0.5,
-            "{r:?}"
-        );
-        assert!(
-            (r.a - truth.a).abs() < 0.5 && (r.b - truth.b).abs() < 0.5,
-            "{r:?}"
-        );
+        assert_refines_in(&img, truth, guess, 0.5, 0.5);
     }
 
     /// The CNN's typical miss on a simulator ROI: centre 12 px off, a 12 % short, a flat ring.
