@@ -257,8 +257,11 @@ impl Localiser {
             e.diameter(),
             hfov,
         );
+        // The range σ the detection states for itself (0 unless the CNN's own ellipse went out), a
+        // floor for both the variance reported and the filter's measurement σ.
+        let stated_sigma = rho_meas * det.size_sigma_rel;
         let size_var = (rho_meas * self.p.size_sigma_px / e.a.max(1.0))
-            .max(rho_meas * det.size_sigma_rel)
+            .max(stated_sigma)
             .powi(2);
         let (rho, rho_var) = match &mut self.filter {
             Filter::None => (rho_meas, size_var),
@@ -270,7 +273,7 @@ impl Localiser {
                     axis_ratio: if e.a > 0.0 { e.b / e.a } else { 1.0 },
                     elevation_rad: el,
                 };
-                let r = pf.step_with_floor(&obs, dt_meas, rho_meas * det.size_sigma_rel);
+                let r = pf.step_with_floor(&obs, dt_meas, stated_sigma);
                 (r, pf.variance().unwrap_or(size_var))
             }
         };
