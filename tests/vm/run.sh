@@ -16,6 +16,9 @@ cd "$(dirname "$0")/../.."
 here=tests/vm
 cache="${XDG_CACHE_HOME:-$HOME/.cache}/ptzloc/vm"
 vm_timeout_s=${PTZLOC_VM_TIMEOUT_S:-420}
+# A KVM guest reaches /init in ~2 s; one that has not in this long is taken as hung (nested
+# virtualisation where /dev/kvm opens but the guest never runs: it used to wait out the 420 s).
+kvm_boot_s=${PTZLOC_VM_KVM_BOOT_S:-30}
 t_start=$SECONDS
 say() { printf 'vm: %s\n' "$*" >&2; }
 die() { say "error: $*"; exit 2; }
@@ -126,10 +129,10 @@ say "initramfs $(du -m "$work/initramfs.cpio" | cut -f1) MiB ($kpkg, $(basename 
 
 # ---- boot ----
 console="$work/console.log"
+qemu_args=(-m 1024 -smp 2 -nographic -no-reboot -nic none -monitor none -serial stdio
+  -kernel "$vmlinuz" -initrd "$work/initramfs.cpio" -append "console=ttyS0 quiet loglevel=4 panic=-1")
 boot() { # accel args… → qemu's exit status; the console in $console
-  timeout "$vm_timeout_s" qemu-system-x86_64 "$@" -m 1024 -smp 2 -nographic -no-reboot -nic none \
-    -monitor none -serial stdio -kernel "$vmlinuz" -initrd "$work/initramfs.cpio" \
-    -append "console=ttyS0 quiet loglevel=4 panic=-1" </dev/null >"$console" 2>&1
+  timeout "$vm_timeout_s" qemu-system-x86_64 "$@" "${qemu_args[@]}" </dev/null >"$console" 2>&1
 }
 # KVM when /dev/kvm works (PTZLOC_VM_ACCEL=tcg forces emulation); a /dev/kvm that is there but
 # fails (nested virtualisation without the MSRs qemu wants) falls back to emulation.
@@ -138,10 +141,21 @@ t_boot=$SECONDS
 set +e
 if [ "${PTZLOC_VM_ACCEL:-}" != tcg ] && [ -w /dev/kvm ]; then
   accel=kvm
-  boot -accel kvm -cpu host
+  : >"$console"
+  timeout "$vm_timeout_s" qemu-system-x86_64 -accel kvm -cpu host "${qemu_args[@]}" </dev/null >"$console" 2>&1 &
+  qpid=$!
+  waited=0
+  while [ "$waited" -lt "$kvm_boot_s" ] && kill -0 "$qpid" 2>/dev/null &&
+    ! grep -q '@@BOOTED' "$console"; do
+    sleep 1
+    waited=$((waited + 1))
+  done
+  # timeout(1) passes the TERM on to qemu, which then exits 0: the console says whether it booted.
+  grep -q '@@BOOTED' "$console" || kill "$qpid" 2>/dev/null
+  wait "$qpid"
   qrc=$?
-  if [ "$qrc" -ne 0 ] && ! grep -q '@@BOOTED' "$console"; then
-    say "KVM failed ($(grep -m1 -i error "$console" || echo "exit $qrc")); emulating instead"
+  if ! grep -q '@@BOOTED' "$console"; then
+    say "KVM failed ($(grep -m1 -i error "$console" || echo "exit $qrc, not booted after ${waited}s")); emulating instead"
     accel=tcg
     t_boot=$SECONDS
   fi
