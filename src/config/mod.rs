@@ -465,6 +465,17 @@ mod tests {
             e.contains("a.toml:2:1") && e.contains("min_axis_ratio"),
             "{e}"
         );
+        let e = parse(
+            "[detect.cnn]\npresence_threshold = 1.5\n",
+            Path::new("a.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("a.toml:2:1: [detect.cnn] presence_threshold = 1.5")
+                && e.contains("below 1"),
+            "{e}"
+        );
         let e = parse("[marker]\ndiameter_m = -0.3\n", Path::new("a.toml"))
             .unwrap_err()
             .to_string();

@@ -503,30 +503,8 @@ impl RawConfig {
         let mut cnn = d.cnn;
         // One colour for both detectors: `[marker] colour`, or the older `[detect.cnn] led_colour`.
         let led_colour = self.marker.colour.unwrap_or(cnn.led_colour);
-        if !(0.0..1.0).contains(&cnn.presence_threshold) {
-            return Err(Invalid::new(
-                "detect.cnn",
-                "presence_threshold",
-                cnn.presence_threshold,
-                "at least 0 and below 1",
-            ));
-        }
-        if !(cnn.assist_agree_fraction > 0.0 && cnn.assist_agree_fraction <= 1.0) {
-            return Err(Invalid::new(
-                "detect.cnn",
-                "assist_agree_fraction",
-                cnn.assist_agree_fraction,
-                "above 0 and at most 1",
-            ));
-        }
-        if !(cnn.cnn_size_sigma_rel.is_finite() && cnn.cnn_size_sigma_rel >= 0.0) {
-            return Err(Invalid::new(
-                "detect.cnn",
-                "cnn_size_sigma_rel",
-                cnn.cnn_size_sigma_rel,
-                "a number at least 0",
-            ));
-        }
+        cnn.validate()
+            .map_err(|e| detect_invalid("detect.cnn", e))?;
         cnn.model = cnn.model.map(|m| resolve(base, m));
         // The marker's colour is one setting for both detectors.
         cnn.led_colour = led_colour;

@@ -97,6 +97,41 @@ impl Default for CnnParams {
     }
 }
 
+impl CnnParams {
+    /// The ranges of the settings (the detector and the configuration file check the same).
+    pub fn validate(&self) -> Result<(), DetectError> {
+        fn bad(name: &'static str, value: f64, allowed: &'static str) -> DetectError {
+            DetectError::InvalidParameter {
+                name,
+                value: value.to_string(),
+                allowed,
+            }
+        }
+        if !(0.0..1.0).contains(&self.presence_threshold) {
+            return Err(bad(
+                "presence_threshold",
+                self.presence_threshold,
+                "at least 0 and below 1",
+            ));
+        }
+        if !(self.assist_agree_fraction > 0.0 && self.assist_agree_fraction <= 1.0) {
+            return Err(bad(
+                "assist_agree_fraction",
+                self.assist_agree_fraction,
+                "above 0 and at most 1",
+            ));
+        }
+        if !(self.cnn_size_sigma_rel.is_finite() && self.cnn_size_sigma_rel >= 0.0) {
+            return Err(bad(
+                "cnn_size_sigma_rel",
+                self.cnn_size_sigma_rel,
+                "a number at least 0",
+            ));
+        }
+        Ok(())
+    }
+}
+
 type Plan = Arc<TypedRunnableModel>;
 
 /// The CNN detector: load and optimise once for a fixed input shape, then one run per ROI.
@@ -122,27 +157,7 @@ fn load_err(name: &str, e: impl std::fmt::Display) -> DetectError {
 impl CnnDetector {
     /// Loads the model named in `params` (or the embedded one).
     pub fn new(params: CnnParams) -> Result<Self, DetectError> {
-        if !(0.0..1.0).contains(&params.presence_threshold) {
-            return Err(DetectError::InvalidParameter {
-                name: "presence_threshold",
-                value: params.presence_threshold.to_string(),
-                allowed: "at least 0 and below 1",
-            });
-        }
-        if !(params.assist_agree_fraction > 0.0 && params.assist_agree_fraction <= 1.0) {
-            return Err(DetectError::InvalidParameter {
-                name: "assist_agree_fraction",
-                value: params.assist_agree_fraction.to_string(),
-                allowed: "above 0 and at most 1",
-            });
-        }
-        if !(params.cnn_size_sigma_rel.is_finite() && params.cnn_size_sigma_rel >= 0.0) {
-            return Err(DetectError::InvalidParameter {
-                name: "cnn_size_sigma_rel",
-                value: params.cnn_size_sigma_rel.to_string(),
-                allowed: "a number at least 0",
-            });
-        }
+        params.validate()?;
         let path = match &params.model {
             Some(p) => p.clone(),
             None => {
