@@ -845,8 +845,9 @@ fn sim(a: SimArgs) -> ExitCode {
 }
 
 fn detect(a: DetectArgs) -> ExitCode {
-    use ptzloc::control::{sliding_windows, ControllerParams};
+    use ptzloc::control::{sliding_windows, Controller, ControllerParams};
     use ptzloc::detect::traditional::{TraditionalDetector, TraditionalParams};
+    use ptzloc::ptz::ZoomTable;
     let mut detector: Box<dyn ptzloc::detect::Detector> = match a.detector {
         DetectorArg::Traditional => match TraditionalDetector::new(TraditionalParams::default()) {
             Ok(d) => Box::new(d),
@@ -878,12 +879,19 @@ fn detect(a: DetectArgs) -> ExitCode {
             }
         };
         let (w, h) = img.dimensions();
-        let rois = if w <= cp.roi_px && h <= cp.roi_px {
-            vec![ptzloc::types::Roi { x: 0, y: 0, w, h }]
+        let det = if w <= cp.roi_px && h <= cp.roi_px {
+            let whole = [ptzloc::types::Roi { x: 0, y: 0, w, h }];
+            runner::detect_in_rois(detector.as_mut(), &img, &whole)
         } else {
-            sliding_windows(w, h, cp.roi_px, cp.window_overlap_px)
+            // As the appliance searches a frame: the windows, then a second look (or, with the
+            // CNN, a look where its assist proposes when the windows found nothing).
+            let rois = sliding_windows(w, h, cp.roi_px, cp.window_overlap_px);
+            match Controller::new(cp, ZoomTable::paper(), w, h) {
+                Ok(c) => runner::detect_with_second_look(detector.as_mut(), &img, &rois, &c)
+                    .map(|(d, _, _)| d),
+                Err(e) => return fail(EXIT_FAILURE, e),
+            }
         };
-        let det = runner::detect_in_rois(detector.as_mut(), &img, &rois);
         let line = match (det, a.json) {
             (Some(d), true) => serde_json::json!({
                 "file": file, "present": true, "score": d.score,

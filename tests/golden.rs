@@ -7,6 +7,8 @@ use ptzloc::detect::cnn::{CnnDetector, CnnParams};
 use ptzloc::detect::Detector;
 use std::path::{Path, PathBuf};
 
+mod util;
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -167,4 +169,49 @@ fn the_shipped_model_finds_the_golden_rings() {
         "presence right on {right} of {synth} synth ROIs"
     );
     assert!(close >= 7, "{close} synth rings within 0.1·a of the truth");
+}
+
+/// A whole simulator frame through `ptzloc detect`, searched as the appliance searches: the S
+/// path's first frame at seed 2 holds a flat far ring (2a ≈ 53 px, b ≈ 3 px at zoom 0) that the
+/// network misses in every 448-px window; its assist's proposal leads it to a ROI where it finds
+/// it. Tolerances: centre within 3 px of the rendered truth, a within 15 % of it.
+#[test]
+fn a_flat_far_ring_in_a_whole_frame_is_found_through_the_proposal() {
+    let dir = util::TempDir::new("golden-frame");
+    let out = dir.path().to_str().unwrap();
+    let o = util::ptzloc(&[
+        "sim",
+        "--seed",
+        "2",
+        "--frames",
+        "1",
+        "--out",
+        out,
+        "--save-frames",
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    let csv = std::fs::read_to_string(dir.path().join("frames.csv")).unwrap();
+    let mut lines = csv.lines();
+    let names: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| -> f64 {
+        let i = names.iter().position(|&c| c == n).unwrap();
+        row[i]
+            .parse()
+            .unwrap_or_else(|_| panic!("{n} = {:?}", row[i]))
+    };
+    let (u, v, a) = (col("true_u_px"), col("true_v_px"), col("true_d_px") / 2.0);
+    let frame = dir.path().join("frames/000000.jpg");
+    let o = util::ptzloc(&["detect", "--json", frame.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", util::stderr(&o));
+    let d: serde_json::Value = serde_json::from_str(util::stdout(&o).trim()).unwrap();
+    assert_eq!(d["present"], true, "{d}");
+    let (du, dv, da) = (f(&d, "u"), f(&d, "v"), f(&d, "a"));
+    let dc = ((du - u).powi(2) + (dv - v).powi(2)).sqrt();
+    assert!(
+        dc < 3.0,
+        "centre {dc:.2} px off: {d} vs truth ({u:.1}, {v:.1}, a {a:.1})"
+    );
+    assert!((da - a).abs() < 0.15 * a, "a {da:.2} px vs {a:.2}: {d}");
 }

@@ -358,16 +358,30 @@ impl Controller {
     /// pixels of the network's input in a full window, and its size is then coarse; the first
     /// estimate should not be.
     pub fn second_look(&self, d: &Detection, rois: &[Roi]) -> Option<Roi> {
-        let p = &self.params;
         let window = rois.iter().map(|r| r.w.max(r.h)).max()?;
-        if rois.len() < 2 || !(d.ellipse.u.is_finite() && d.ellipse.v.is_finite()) {
+        if rois.len() < 2 {
+            return None;
+        }
+        self.look_at(d).filter(|r| 3 * r.w.max(r.h) < 2 * window)
+    }
+
+    /// The ROI the tracking would give a ring seen as `d`: centred on it, 2a / zoom_in_fraction
+    /// on a side, clamped to [roi_min_px, roi_px] (None for a non-finite centre).
+    pub fn look_at(&self, d: &Detection) -> Option<Roi> {
+        let p = &self.params;
+        if !(d.ellipse.u.is_finite() && d.ellipse.v.is_finite() && d.ellipse.a.is_finite()) {
             return None;
         }
         let side = (2.0 * d.ellipse.a / p.zoom_in_fraction)
             .round()
             .clamp(p.roi_min_px as f64, p.roi_px as f64) as u32;
-        (3 * side < 2 * window)
-            .then(|| roi_around(d.ellipse.u, d.ellipse.v, self.width, self.height, side))
+        Some(roi_around(
+            d.ellipse.u,
+            d.ellipse.v,
+            self.width,
+            self.height,
+            side,
+        ))
     }
 
     /// Commands to send first thing at start: a crashed process may have left the camera moving.

@@ -68,6 +68,8 @@ pub struct CnnParams {
     /// Where the refinement does not take (motion blur, a small blurred ring), fit the LED
     /// pixels of the same ROI with the traditional detector and keep that fit when it agrees with
     /// the CNN's ellipse (ours): the CNN says where, the fit says how large. Only with `refine`.
+    /// The same fit over the whole frame proposes where the network looks again when the
+    /// search's windows found nothing (it never detects on its own).
     pub assist: bool,
     /// Agreement gate of the assist: centre within this fraction of the CNN's a, and a and b
     /// within it too.
@@ -402,6 +404,16 @@ impl Detector for CnnDetector {
 
     fn stage(&self) -> Option<Stage> {
         self.last_stage
+    }
+
+    /// The assist's traditional detector over the whole frame (LED colour swapped into green):
+    /// only a place to look; the network must still find the ring there.
+    fn propose(&mut self, frame: &RgbImage) -> Option<Detection> {
+        let det = self.assist.as_mut()?;
+        match self.params.led_colour {
+            LedColour::Green => det.detect(frame),
+            c => det.detect(&swap_into_green(frame, c)),
+        }
     }
 }
 

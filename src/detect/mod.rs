@@ -36,6 +36,11 @@ pub trait Detector: Send {
     fn stage(&self) -> Option<Stage> {
         None
     }
+    /// A candidate from a cheaper detector run over the whole `frame`, for a second look where
+    /// the search's windows found nothing (the CNN's assist proposes; the others have none).
+    fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {
+        None
+    }
 }
 
 /// Where a detection's ellipse came from.

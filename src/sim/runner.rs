@@ -210,14 +210,23 @@ pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) ->
 }
 
 /// [`detect_in_rois_unrefined`], then, when the search's windows found the marker, a second look
-/// in the ROI [`Controller::second_look`] gives (kept when it finds the marker there too).
+/// in the ROI [`Controller::second_look`] gives (kept when it finds the marker there too). When
+/// they found nothing, the detector's [`Detector::propose`] over the whole frame names where to
+/// look, and the detector itself must find the marker in that ROI ([`Controller::look_at`]): a
+/// flat ring at zoom 0 is ~1 px thick in a window's network input, and a few times that in its own.
 pub fn detect_with_second_look(
     det: &mut dyn Detector,
     image: &RgbImage,
     rois: &[Roi],
     controller: &Controller,
 ) -> Option<Found> {
-    let first = detect_in_rois_unrefined(det, image, rois)?;
+    let Some(first) = detect_in_rois_unrefined(det, image, rois) else {
+        if rois.len() < 2 {
+            return None;
+        }
+        let roi = controller.look_at(&det.propose(image)?)?;
+        return detect_in_rois_unrefined(det, image, &[roi]);
+    };
     match controller.second_look(&first.0, rois) {
         Some(roi) => detect_in_rois_unrefined(det, image, &[roi]).or(Some(first)),
         None => Some(first),
@@ -526,4 +535,100 @@ pub fn run(
         ptz,
         ptz_io_wall_max_s: io_wall_max,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::Ellipse;
+
+    /// Sees a "ring" (the one white pixel of the image) only in crops at most `max_side` px wide,
+    /// as the network sees a flat far ring only in a small ROI; proposes `proposal`.
+    struct Narrow {
+        max_side: u32,
+        proposal: Option<(f64, f64)>,
+    }
+
+    fn at(u: f64, v: f64) -> Detection {
+        Detection {
+            ellipse: Ellipse {
+                u,
+                v,
+                a: 16.0,
+                b: 4.0,
+                phi: 0.0,
+            },
+            score: 0.9,
+            size_sigma_rel: 0.0,
+        }
+    }
+
+    impl Detector for Narrow {
+        fn name(&self) -> &'static str {
+            "narrow"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            if roi.width() > self.max_side {
+                return None;
+            }
+            let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
+            Some(at(x as f64, y as f64))
+        }
+        fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {
+            self.proposal.map(|(u, v)| at(u, v))
+        }
+    }
+
+    fn frame() -> RgbImage {
+        let mut img = RgbImage::new(1920, 1080);
+        img.put_pixel(1000, 500, image::Rgb([255, 255, 255]));
+        img
+    }
+
+    #[test]
+    fn a_proposal_is_looked_at_and_only_the_detector_decides() {
+        let c =
+            Controller::new(ControllerParams::default(), ZoomTable::paper(), 1920, 1080).unwrap();
+        let img = frame();
+        let pose = PtzPose {
+            pan_rad: 0.0,
+            tilt_rad: 0.3,
+            zoom_state: 0,
+            zoom_pos: 0.0,
+        };
+        let windows = c.plan(0.0, &pose);
+        assert!(windows.len() > 1, "searching");
+        // The windows (448 px) miss it; the proposal, 3 px off, leads to it: the answer is the
+        // detector's own, in frame pixels (within 0.5 px), not the proposal's.
+        let mut d = Narrow {
+            max_side: 300,
+            proposal: Some((1003.0, 498.0)),
+        };
+        let (found, _, _) = detect_with_second_look(&mut d, &img, &windows, &c).expect("found");
+        assert!(
+            (found.ellipse.u - 1000.0).abs() < 0.5 && (found.ellipse.v - 500.0).abs() < 0.5,
+            "{:?}",
+            found.ellipse
+        );
+        // No proposal, or a detector that sees nothing where it points: nothing.
+        d.proposal = None;
+        assert!(detect_with_second_look(&mut d, &img, &windows, &c).is_none());
+        let mut blind = Narrow {
+            max_side: 0,
+            proposal: Some((1000.0, 500.0)),
+        };
+        assert!(detect_with_second_look(&mut blind, &img, &windows, &c).is_none());
+        // Tracking (one ROI) asks for no proposal.
+        let mut d = Narrow {
+            max_side: 300,
+            proposal: Some((1000.0, 500.0)),
+        };
+        let track = [Roi {
+            x: 800,
+            y: 300,
+            w: 448,
+            h: 448,
+        }];
+        assert!(detect_with_second_look(&mut d, &img, &track, &c).is_none());
+    }
 }
