@@ -36,7 +36,7 @@ pub fn write_all(dir: &Path, run: &SimRun, report: &Report) -> Result<Vec<PathBu
         let f = fs::File::create(&csv).map_err(io(&csv))?;
         let mut w = BufWriter::new(f);
         let mut header = String::from(
-            "frame,t_s,processed,mode,windows,pan_rad,tilt_rad,zoom_state,true_pan_rad,true_tilt_rad,true_hfov_rad,true_x_m,true_y_m,true_z_m,true_u_px,true_v_px,true_d_px,present,u_px,v_px,a_px,b_px,phi_rad,score,stage",
+            "frame,t_s,processed,mode,windows,pan_rad,tilt_rad,zoom_state,true_pan_rad,true_tilt_rad,true_hfov_rad,true_x_m,true_y_m,true_z_m,true_u_px,true_v_px,true_d_px,present,u_px,v_px,a_px,b_px,phi_rad,score,stage,shadow_present,shadow_u_px,shadow_v_px,shadow_a_px,shadow_b_px",
         );
         for (i, _) in run.rows.iter().enumerate() {
             header.push_str(&format!(",c{i}_x_m,c{i}_y_m,c{i}_z_m,c{i}_rho_m"));
@@ -87,6 +87,14 @@ pub fn write_all(dir: &Path, run: &SimRun, report: &Report) -> Result<Vec<PathBu
                 Some(crate::detect::Stage::Cnn) => ",cnn",
                 None => ",",
             });
+            // The traditional detector in shadow (with `--detector cnn`), same ROIs.
+            match fr.shadow_detection {
+                Some(d) => line.push_str(&format!(
+                    ",1,{:.2},{:.2},{:.2},{:.2}",
+                    d.ellipse.u, d.ellipse.v, d.ellipse.a, d.ellipse.b
+                )),
+                None => line.push_str(",0,,,,"),
+            }
             for e in &fr.estimates {
                 match e {
                     Some(e) => line.push_str(&format!(
