@@ -54,16 +54,20 @@ fn taps(input: usize, output: usize) -> Vec<Taps> {
         .collect()
 }
 
-fn clip8(acc: i64) -> u8 {
+fn clip8(acc: i32) -> u8 {
     (acc >> PRECISION_BITS).clamp(0, 255) as u8
 }
 
 /// Resizes `img` to `w`×`h`: a horizontal pass into 8-bit rows, then a vertical pass.
+///
+/// Accumulators are i32, as in the reference: the weights of one pixel sum to 2^22 within a few
+/// units, so 255 · that sum plus the rounding half stays below 2^30. The vertical pass adds whole
+/// rows tap by tap (the compiler vectorises it); integer sums in any order are the same bytes.
 pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
     let (iw, ih) = (img.width() as usize, img.height() as usize);
     let (w, h) = (w as usize, h as usize);
     let src = img.as_raw();
-    let half = 1i64 << (PRECISION_BITS - 1);
+    let half = 1i32 << (PRECISION_BITS - 1);
     let tx = taps(iw, w);
     let ty = taps(ih, h);
     // Horizontal pass, only over the rows some output row needs.
@@ -73,32 +77,37 @@ pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
         .map_or(0, |t| t.start + t.weights.len())
         .max(row_lo);
     let mut mid = vec![0u8; (row_hi - row_lo) * w * 3];
-    for y in row_lo..row_hi {
-        let srow = &src[y * iw * 3..(y + 1) * iw * 3];
-        let drow = &mut mid[(y - row_lo) * w * 3..(y - row_lo + 1) * w * 3];
-        for (x, t) in tx.iter().enumerate() {
+    for (srow, drow) in src[row_lo * iw * 3..row_hi * iw * 3]
+        .chunks_exact(iw * 3)
+        .zip(mid.chunks_exact_mut(w * 3))
+    {
+        for (t, d) in tx.iter().zip(drow.chunks_exact_mut(3)) {
+            let span = &srow[t.start * 3..(t.start + t.weights.len()) * 3];
             let mut acc = [half; 3];
-            for (k, &wt) in t.weights.iter().enumerate() {
-                let p = &srow[(t.start + k) * 3..(t.start + k) * 3 + 3];
-                for c in 0..3 {
-                    acc[c] += p[c] as i64 * wt as i64;
-                }
+            for (p, &wt) in span.chunks_exact(3).zip(&t.weights) {
+                acc[0] += p[0] as i32 * wt;
+                acc[1] += p[1] as i32 * wt;
+                acc[2] += p[2] as i32 * wt;
             }
-            for c in 0..3 {
-                drow[x * 3 + c] = clip8(acc[c]);
-            }
+            d[0] = clip8(acc[0]);
+            d[1] = clip8(acc[1]);
+            d[2] = clip8(acc[2]);
         }
     }
-    // Vertical pass.
-    let mut out = vec![0u8; w * h * 3];
-    for (y, t) in ty.iter().enumerate() {
-        let drow = &mut out[y * w * 3..(y + 1) * w * 3];
-        for (i, d) in drow.iter_mut().enumerate() {
-            let mut acc = half;
-            for (k, &wt) in t.weights.iter().enumerate() {
-                acc += mid[(t.start + k - row_lo) * w * 3 + i] as i64 * wt as i64;
+    // Vertical pass: each output row is the weighted sum of its taps' rows.
+    let row = w * 3;
+    let mut out = vec![0u8; h * row];
+    let mut acc = vec![0i32; row];
+    for (t, drow) in ty.iter().zip(out.chunks_exact_mut(row)) {
+        acc.fill(half);
+        for (k, &wt) in t.weights.iter().enumerate() {
+            let r = t.start + k - row_lo;
+            for (a, &m) in acc.iter_mut().zip(&mid[r * row..(r + 1) * row]) {
+                *a += m as i32 * wt;
             }
-            *d = clip8(acc);
+        }
+        for (d, &a) in drow.iter_mut().zip(&acc) {
+            *d = clip8(a);
         }
     }
     RgbImage::from_raw(w as u32, h as u32, out).expect("buffer matches the size")
