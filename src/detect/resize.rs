@@ -67,6 +67,8 @@ pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
     let (iw, ih) = (img.width() as usize, img.height() as usize);
     let (w, h) = (w as usize, h as usize);
     let src = img.as_raw();
+    // Bytes per input row and per output row.
+    let (src_row, row) = (iw * 3, w * 3);
     let half = 1i32 << (PRECISION_BITS - 1);
     let tx = taps(iw, w);
     let ty = taps(ih, h);
@@ -76,10 +78,10 @@ pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
         .last()
         .map_or(0, |t| t.start + t.weights.len())
         .max(row_lo);
-    let mut mid = vec![0u8; (row_hi - row_lo) * w * 3];
-    for (srow, drow) in src[row_lo * iw * 3..row_hi * iw * 3]
-        .chunks_exact(iw * 3)
-        .zip(mid.chunks_exact_mut(w * 3))
+    let mut mid = vec![0u8; (row_hi - row_lo) * row];
+    for (srow, drow) in src[row_lo * src_row..row_hi * src_row]
+        .chunks_exact(src_row)
+        .zip(mid.chunks_exact_mut(row))
     {
         for (t, d) in tx.iter().zip(drow.chunks_exact_mut(3)) {
             let span = &srow[t.start * 3..(t.start + t.weights.len()) * 3];
@@ -95,14 +97,13 @@ pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
         }
     }
     // Vertical pass: each output row is the weighted sum of its taps' rows.
-    let row = w * 3;
     let mut out = vec![0u8; h * row];
     let mut acc = vec![0i32; row];
     for (t, drow) in ty.iter().zip(out.chunks_exact_mut(row)) {
         acc.fill(half);
-        for (k, &wt) in t.weights.iter().enumerate() {
-            let r = t.start + k - row_lo;
-            for (a, &m) in acc.iter_mut().zip(&mid[r * row..(r + 1) * row]) {
+        let taps_rows = mid[(t.start - row_lo) * row..].chunks_exact(row);
+        for (&wt, mrow) in t.weights.iter().zip(taps_rows) {
+            for (a, &m) in acc.iter_mut().zip(mrow) {
                 *a += m as i32 * wt;
             }
         }
