@@ -111,7 +111,7 @@ class EllipseNet(nn.Module):
 
 
 def ellipse_loss(raw: torch.Tensor, target: torch.Tensor,
-                 scaling: str = "plain") -> tuple[torch.Tensor, dict]:
+                 scaling: str = "plain", mu: tuple = MU) -> tuple[torch.Tensor, dict]:
     """Eq. (1): mu1*BCE(m) + eps*[mu2*Lc/d + mu3*La/d^2 + mu4*Lb/d^2 + mu5*Lphi].
 
     ``scaling="paper"`` is Eq. (1) as printed. ``scaling="plain"`` (the default) keeps the
@@ -152,7 +152,7 @@ def ellipse_loss(raw: torch.Tensor, target: torch.Tensor,
     norm = torch.sqrt(c * c + s * s + 1e-12)
     reg = (norm - 1.0) ** 2
 
-    mu1, mu2, mu3, mu4, mu5 = MU
+    mu1, mu2, mu3, mu4, mu5 = mu
     terms = {
         "bce": mu1 * bce,
         "c": eps * mu2 * lc / d,

@@ -62,14 +62,15 @@ def lr_at(step: int, total: int, warmup: int, base: float) -> float:
 
 
 @torch.no_grad()
-def evaluate_set(net: EllipseNet, data: SynthSet, batch: int = 128, scaling: str = "plain") -> dict:
+def evaluate_set(net: EllipseNet, data: SynthSet, batch: int = 128, scaling: str = "plain",
+                 mu: tuple = MU) -> dict:
     """Validation loss and metrics (lengths in 448-px ROI pixels, angles in degrees)."""
     net.eval()
     outs, losses = [], []
     for i in range(0, len(data), batch):
         x = to_input(data.images[i:i + batch]).contiguous(memory_format=torch.channels_last)
         raw = net.forward_raw(x)
-        loss, _ = ellipse_loss(raw, data.targets[i:i + batch], scaling)
+        loss, _ = ellipse_loss(raw, data.targets[i:i + batch], scaling, mu)
         losses.append(float(loss) * x.shape[0])
         outs.append(EllipseNet.activate(raw))
     net.train()
@@ -120,6 +121,7 @@ def train(args: argparse.Namespace) -> dict:
     if args.max_steps is not None:
         total = min(total, args.max_steps)
     warmup = min(steps_per_epoch, max(1, total // 10))
+    mu = (args.presence_weight,) + tuple(MU[1:])
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -127,7 +129,7 @@ def train(args: argparse.Namespace) -> dict:
     log_path = out / f"{args.name}.train.json"
     log = {
         "args": vars(args) | {"data": str(args.data), "out": str(args.out)},
-        "mu": MU, "input_spec": INPUT_SPEC, "target_spec": TARGET_SPEC,
+        "mu": mu, "input_spec": INPUT_SPEC, "target_spec": TARGET_SPEC,
         "n_train": len(tr), "n_val": len(va), "source_size": data.source_size,
         "epochs": [], "step_losses": [],
     }
@@ -151,7 +153,7 @@ def train(args: argparse.Namespace) -> dict:
             x = to_input(imgs).contiguous(memory_format=torch.channels_last)
             for g in opt.param_groups:
                 g["lr"] = lr_at(step, total, warmup, args.lr)
-            loss, terms = ellipse_loss(net.forward_raw(x), tgt, args.loss)
+            loss, terms = ellipse_loss(net.forward_raw(x), tgt, args.loss, mu)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -161,7 +163,7 @@ def train(args: argparse.Namespace) -> dict:
             for key, val in (terms | {"total": float(loss.detach())}).items():
                 sums[key] = sums.get(key, 0.0) + val
         train_terms = {k: v / max(1, n_steps) for k, v in sums.items()}
-        val = evaluate_set(net, va, scaling=args.loss)
+        val = evaluate_set(net, va, scaling=args.loss, mu=mu)
         rec = {"epoch": epoch + 1, "steps": step, "lr": opt.param_groups[0]["lr"],
                "train": train_terms, "val": val, "epoch_s": time.time() - te,
                "elapsed_s": time.time() - t0}
@@ -211,6 +213,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
     p.add_argument("--limit", type=int, default=None, help="use only the first N rows")
     p.add_argument("--max-steps", type=int, default=None, help="stop after N optimiser steps")
+    p.add_argument("--presence-weight", type=float, default=MU[0],
+                   help=f"mu1, the weight of the presence BCE in Eq. (1) (default {MU[0]}, the paper's)")
     p.add_argument("--no-augment", action="store_true", help="disable the dihedral flips")
     return p
 
@@ -221,6 +225,8 @@ def main(argv=None) -> int:
                           ("--epochs", args.epochs, 1), ("--batch", args.batch, 2)):
         if val < lo:
             parser().error(f"{name} = {val}; must be at least {lo}")
+    if not args.presence_weight > 0:
+        parser().error(f"--presence-weight = {args.presence_weight}; must be above 0")
     train(args)
     return 0
 
