@@ -281,6 +281,11 @@ struct SynthArgs {
     /// Fraction of images with the ring.
     #[arg(long, default_value_t = 0.5)]
     present_fraction: f64,
+    /// Redraw a ring (up to 8 draws) whose augmentations leave it showing less than this at the
+    /// network's 128-px resolution (the arc's upper-quartile change, of full scale); 0.06 drops
+    /// the invisible ones. 0 keeps every first draw: the shipped model's training set.
+    #[arg(long, default_value_t = 0.0, value_name = "FRACTION")]
+    min_contrast: f32,
     /// No progress on stderr.
     #[arg(long, short)]
     quiet: bool,
@@ -930,6 +935,7 @@ fn synth(a: SynthArgs) -> ExitCode {
         size: a.size,
         backgrounds: a.backgrounds.clone(),
         present_fraction: a.present_fraction,
+        min_contrast: a.min_contrast,
     };
     let quiet = a.quiet;
     let mut last = usize::MAX;
@@ -957,7 +963,10 @@ fn synth(a: SynthArgs) -> ExitCode {
             ExitCode::SUCCESS
         }
         Err(
-            e @ (SynthError::Count(_) | SynthError::Size { .. } | SynthError::PresentFraction(_)),
+            e @ (SynthError::Count(_)
+            | SynthError::Size { .. }
+            | SynthError::PresentFraction(_)
+            | SynthError::MinContrast(_)),
         ) => fail(EXIT_USAGE, e),
         Err(
             e @ (SynthError::ReadBackgrounds { .. }

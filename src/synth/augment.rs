@@ -8,7 +8,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
-use super::canvas::{rect_coverage, Canvas, Mask, Rgb};
+use super::canvas::{rect_coverage, span, Canvas, Mask, Rgb};
 use super::ring::Ring;
 use crate::types::RgbImage;
 
@@ -329,4 +329,47 @@ pub(crate) fn luminance_at(cv: &Canvas, pts: &[[f64; 2]]) -> f32 {
         })
         .sum();
     sum / pts.len() as f32
+}
+
+/// How much the ring shows at the network's resolution: for each of `pts` (points on the
+/// drawn arc), the mean over a `cell`-px box around it of the largest channel difference between
+/// the image with the ring and the same image without it, in [0, 1]; the upper quartile over the
+/// points (a ring of beads shows at its beads, a quarter or more of its arc, not between them).
+pub(crate) fn contrast_along(
+    without: &RgbImage,
+    with: &RgbImage,
+    pts: &[[f64; 2]],
+    cell: f64,
+) -> f32 {
+    let (w, h) = (with.width() as usize, with.height() as usize);
+    let (p0, p1) = (without.as_raw(), with.as_raw());
+    let r = (0.5 * cell).max(0.5);
+    let mut per_point: Vec<f32> = pts
+        .iter()
+        .map(|p| {
+            let (x0, x1) = span(p[0], r, w);
+            let (y0, y1) = span(p[1], r, h);
+            let mut sum = 0u32;
+            for y in y0..y1 {
+                for x in x0..x1 {
+                    let i = 3 * (y * w + x);
+                    sum += (0..3)
+                        .map(|k| p0[i + k].abs_diff(p1[i + k]))
+                        .max()
+                        .unwrap_or(0) as u32;
+                }
+            }
+            let n = (x1 - x0) * (y1 - y0);
+            if n == 0 {
+                0.0
+            } else {
+                sum as f32 / (255.0 * n as f32)
+            }
+        })
+        .collect();
+    if per_point.is_empty() {
+        return 0.0;
+    }
+    per_point.sort_by(f32::total_cmp);
+    per_point[per_point.len() * 3 / 4]
 }

@@ -9,7 +9,8 @@
 //! Output: `OUT/images/000000.png …` and `OUT/labels.jsonl`, one [`Label`] per line in index
 //! order, in that image's pixels and radians (DESIGN "Frames, units, signs"). Every image is a
 //! pure function of (seed, index, its background, present), so the set is identical whatever
-//! the thread count.
+//! the thread count. With `min_contrast` > 0 a ring that the augmentations leave invisible at the
+//! network's resolution is redrawn from further streams of the same (seed, index).
 
 mod augment;
 mod background;
@@ -49,6 +50,9 @@ pub struct SynthOptions {
     pub backgrounds: Option<PathBuf>,
     /// Share of images that contain the ring, in [0, 1] (0.5 in the paper).
     pub present_fraction: f64,
+    /// Smallest contrast in [0, 1] a ring must show at the network's resolution (see
+    /// [`visible_ring`]); 0 keeps every first draw, the set the shipped model was trained on.
+    pub min_contrast: f32,
 }
 
 impl SynthOptions {
@@ -61,6 +65,7 @@ impl SynthOptions {
             size: 299,
             backgrounds: None,
             present_fraction: 0.5,
+            min_contrast: 0.0,
         }
     }
 }
@@ -86,6 +91,8 @@ pub enum SynthError {
     Size { size: u32 },
     #[error("present fraction {0} is not allowed: it must be a number within [0, 1]")]
     PresentFraction(f64),
+    #[error("minimum contrast {0} is not allowed: it must be a number within [0, 1]")]
+    MinContrast(f32),
     #[error("cannot read the backgrounds folder {}: {source}", .path.display())]
     ReadBackgrounds { path: PathBuf, source: io::Error },
     #[error("no background images (.jpg, .jpeg or .png) under {} (searched recursively)", .path.display())]
@@ -127,6 +134,8 @@ pub(crate) struct Recipe {
     pub full_arc: bool,
     /// A flat background of this colour instead of a photo or procedural scene.
     pub plain: Option<Rgb>,
+    /// A ring's smallest contrast at the network's resolution (0: the first draw is kept).
+    pub min_contrast: f32,
 }
 
 impl Recipe {
@@ -134,6 +143,7 @@ impl Recipe {
         augment: true,
         full_arc: false,
         plain: None,
+        min_contrast: 0.0,
     };
 }
 
@@ -176,60 +186,19 @@ pub(crate) fn sample_with(
     present: bool,
     recipe: Recipe,
 ) -> (RgbImage, Label, Option<Ring>) {
-    let mut rng = rng_for(seed, index, 0);
     let n = size as usize;
-    let mut cv = match recipe.plain {
-        Some(c) => Canvas::new(n, n, c),
-        None if !backgrounds.is_empty() && rng.gen_bool(0.8) => {
-            let i = rng.gen_range(0..backgrounds.len());
-            background::from_photo(&mut rng, &backgrounds[i], n)
-        }
-        None => background::procedural(&mut rng, n),
-    };
-    let aug = recipe.augment;
-    if aug {
-        background::vary_exposure(&mut rng, &mut cv);
-    }
-    let clean = if aug { Some(cv.clone()) } else { None };
-    if aug && rng.gen_bool(0.75) {
-        let k = rng.gen_range(1..=5);
-        augment::distractors(&mut rng, &mut cv, k);
-    }
-    let ring = present.then(|| {
-        let mut r = Ring::random(&mut rng, n, recipe.full_arc);
-        r.adapt_to(augment::luminance_at(&cv, &r.arc_points(64)));
-        if !aug {
-            r.make_uniform();
-        }
-        r.draw(&mut cv, &mut rng);
-        r
-    });
-    let mut img = if aug {
-        if rng.gen_bool(0.7) {
-            augment::speckles(&mut rng, &mut cv);
-        }
-        if rng.gen_bool(0.5) {
-            let pts = ring.as_ref().map(|r| r.arc_points(128));
-            let clean = clean.as_ref().expect("kept when augmenting");
-            augment::occlusions(&mut rng, &mut cv, clean, pts.as_deref());
-        }
-        if rng.gen_bool(0.5) {
-            augment::blur(&mut rng, &mut cv);
-        }
-        let gain = rng.gen_range(0.7f32.ln()..1.3f32.ln()).exp();
-        augment::expose(&mut cv, gain);
-        if rng.gen_bool(0.8) {
-            augment::sensor_noise(&mut rng, &mut cv);
-        }
-        let img = cv.to_rgb8();
-        if rng.gen_bool(0.5) {
-            augment::jpeg(&mut rng, &img)
-        } else {
-            img
-        }
+    let (mut img, ring) = if present && recipe.augment && recipe.min_contrast > 0.0 {
+        let (img, ring, _) = visible_ring(seed, index, n, backgrounds, recipe);
+        (img, ring)
     } else {
-        augment::expose(&mut cv, 1.0);
-        cv.to_rgb8()
+        render(
+            rng_for(seed, index, 0),
+            n,
+            backgrounds,
+            present,
+            recipe,
+            false,
+        )
     };
     // Keep the type's pixel layout exactly size × size whatever a codec did.
     if img.width() != size || img.height() != size {
@@ -260,6 +229,117 @@ pub(crate) fn sample_with(
         },
     };
     (img, label, ring)
+}
+
+/// The network's input side (px) that the contrast is measured at: a ring is judged by how it
+/// shows once the image is shrunk to what the network sees.
+const NETWORK_INPUT_PX: f64 = 128.0;
+/// `ptzloc synth --min-contrast`'s suggested value: below it (15 of 255 levels in the upper
+/// quartile of the arc) the rings of a held-out set were invisible to the eye as well.
+pub const SUGGESTED_MIN_CONTRAST: f32 = 0.06;
+/// Draws of a ring (each a fresh stream) before the most visible one is kept anyway.
+const RING_TRIES: u64 = 8;
+
+/// A picture with a ring that shows: the first of up to [`RING_TRIES`] streams whose ring changes
+/// the image by at least `recipe.min_contrast` along its arc at the network's resolution; else the
+/// most visible one. The first try is the stream every image is drawn from. Also returns the
+/// kept ring's contrast.
+fn visible_ring(
+    seed: u64,
+    index: u64,
+    n: usize,
+    backgrounds: &[RgbImage],
+    recipe: Recipe,
+) -> (RgbImage, Option<Ring>, f32) {
+    let cell = n as f64 / NETWORK_INPUT_PX;
+    let mut best: Option<(f32, RgbImage, Option<Ring>)> = None;
+    for attempt in 0..RING_TRIES {
+        let stream = if attempt == 0 { 0 } else { 15 + attempt };
+        let rng = rng_for(seed, index, stream);
+        let (img, ring) = render(rng.clone(), n, backgrounds, true, recipe, false);
+        let (without, _) = render(rng, n, backgrounds, true, recipe, true);
+        let pts = ring.as_ref().map(|r| r.arc_points(64)).unwrap_or_default();
+        let c = augment::contrast_along(&without, &img, &pts, cell);
+        if c >= recipe.min_contrast {
+            return (img, ring, c);
+        }
+        if best.as_ref().is_none_or(|b| c > b.0) {
+            best = Some((c, img, ring));
+        }
+    }
+    let (c, img, ring) = best.expect("at least one try");
+    (img, ring, c)
+}
+
+/// One image from `rng`: background, distractors, the ring if `present` (drawn onto a scratch
+/// copy if `ghost`: the same picture without it, every random draw unchanged), augmentations.
+fn render(
+    mut rng: ChaCha8Rng,
+    n: usize,
+    backgrounds: &[RgbImage],
+    present: bool,
+    recipe: Recipe,
+    ghost: bool,
+) -> (RgbImage, Option<Ring>) {
+    let mut cv = match recipe.plain {
+        Some(c) => Canvas::new(n, n, c),
+        None if !backgrounds.is_empty() && rng.gen_bool(0.8) => {
+            let i = rng.gen_range(0..backgrounds.len());
+            background::from_photo(&mut rng, &backgrounds[i], n)
+        }
+        None => background::procedural(&mut rng, n),
+    };
+    let aug = recipe.augment;
+    if aug {
+        background::vary_exposure(&mut rng, &mut cv);
+    }
+    let clean = if aug { Some(cv.clone()) } else { None };
+    if aug && rng.gen_bool(0.75) {
+        let k = rng.gen_range(1..=5);
+        augment::distractors(&mut rng, &mut cv, k);
+    }
+    let ring = present.then(|| {
+        let mut r = Ring::random(&mut rng, n, recipe.full_arc);
+        r.adapt_to(augment::luminance_at(&cv, &r.arc_points(64)));
+        if !aug {
+            r.make_uniform();
+        }
+        if ghost {
+            // Drawn where it does not show, so every later draw of the stream is the same.
+            r.draw(&mut cv.clone(), &mut rng);
+        } else {
+            r.draw(&mut cv, &mut rng);
+        }
+        r
+    });
+    let img = if aug {
+        if rng.gen_bool(0.7) {
+            augment::speckles(&mut rng, &mut cv);
+        }
+        if rng.gen_bool(0.5) {
+            let pts = ring.as_ref().map(|r| r.arc_points(128));
+            let clean = clean.as_ref().expect("kept when augmenting");
+            augment::occlusions(&mut rng, &mut cv, clean, pts.as_deref());
+        }
+        if rng.gen_bool(0.5) {
+            augment::blur(&mut rng, &mut cv);
+        }
+        let gain = rng.gen_range(0.7f32.ln()..1.3f32.ln()).exp();
+        augment::expose(&mut cv, gain);
+        if rng.gen_bool(0.8) {
+            augment::sensor_noise(&mut rng, &mut cv);
+        }
+        let img = cv.to_rgb8();
+        if rng.gen_bool(0.5) {
+            augment::jpeg(&mut rng, &img)
+        } else {
+            img
+        }
+    } else {
+        augment::expose(&mut cv, 1.0);
+        cv.to_rgb8()
+    };
+    (img, ring)
 }
 
 /// Which images carry the ring: exactly round(count · fraction) of them, spread at random.
@@ -337,6 +417,9 @@ pub fn generate(
     if !(0.0..=1.0).contains(&o.present_fraction) {
         return Err(SynthError::PresentFraction(o.present_fraction));
     }
+    if !(0.0..=1.0).contains(&o.min_contrast) {
+        return Err(SynthError::MinContrast(o.min_contrast));
+    }
     let files = match &o.backgrounds {
         Some(d) => list_backgrounds(d)?,
         None => Vec::new(),
@@ -372,7 +455,12 @@ pub fn generate(
                     })?;
                     vec![img.to_rgb8()]
                 };
-                let (img, label) = sample(o.seed, i as u64, o.size, &bg, present[i]);
+                let recipe = Recipe {
+                    min_contrast: o.min_contrast,
+                    ..Recipe::FULL
+                };
+                let (img, label, _) =
+                    sample_with(o.seed, i as u64, o.size, &bg, present[i], recipe);
                 save_png(&img, &o.out.join(&label.file))?;
                 Ok(label)
             })

@@ -139,6 +139,7 @@ fn drawn_ring_is_where_the_label_says() {
         augment: false,
         full_arc: true,
         plain: Some([0.05, 0.05, 0.05]),
+        min_contrast: 0.0,
     };
     let mut checked = 0;
     let (mut worst_c, mut worst_a) = (0.0f64, 0.0f64);
@@ -290,6 +291,13 @@ fn bad_options_are_rejected_with_the_value() {
         .contains("1.5"));
     o.present_fraction = f64::NAN;
     assert!(generate(&o, |_, _| {}).is_err());
+    o.present_fraction = 0.5;
+    o.min_contrast = 2.0;
+    let e = generate(&o, |_, _| {}).unwrap_err().to_string();
+    assert!(
+        e.contains("minimum contrast 2") && e.contains("[0, 1]"),
+        "{e}"
+    );
     let _ = fs::remove_dir_all(d);
 }
 
@@ -330,4 +338,76 @@ fn examples_and_rate() {
         400.0 / dt
     );
     let _ = fs::remove_dir_all(out);
+}
+
+#[test]
+fn contrast_is_the_change_near_the_arc_and_nothing_else() {
+    let grey = RgbImage::from_pixel(64, 64, image::Rgb([100, 100, 100]));
+    let pts = [[20.0, 20.0], [30.0, 20.0], [40.0, 20.0], [50.0, 20.0]];
+    assert_eq!(augment::contrast_along(&grey, &grey, &pts, 3.0), 0.0);
+    // A change of 26 levels in one channel everywhere: 26/255 whatever the cell.
+    let mut lit = grey.clone();
+    for p in lit.pixels_mut() {
+        p.0[1] = 126;
+    }
+    for cell in [1.0, 2.34, 3.5] {
+        let c = augment::contrast_along(&grey, &lit, &pts, cell);
+        assert!((c - 26.0 / 255.0).abs() < 1e-6, "cell {cell}: {c}");
+    }
+    // A change far from every point does not count.
+    let mut far = grey.clone();
+    for y in 50..64 {
+        for x in 0..64 {
+            far.put_pixel(x, y, image::Rgb([255, 255, 255]));
+        }
+    }
+    assert_eq!(augment::contrast_along(&grey, &far, &pts, 3.5), 0.0);
+}
+
+#[test]
+fn every_ring_labelled_present_shows_at_the_networks_resolution() {
+    // The generator redraws a ring that its augmentations left invisible (the shipped model
+    // missed most of those; a label "present" on them only teaches it to see rings in noise).
+    const MIN: f32 = SUGGESTED_MIN_CONTRAST;
+    let recipe = Recipe {
+        min_contrast: MIN,
+        ..Recipe::FULL
+    };
+    for i in 0..24u64 {
+        let (_, ring, c) = visible_ring(7, i, 299, &[], recipe);
+        assert!(ring.is_some());
+        assert!(c >= MIN, "image {i}: contrast {c:.3} < {MIN}");
+    }
+    // Image 21 of seed 1 (the training set's) is one whose first ring the augmentations hid:
+    // the generator kept another draw.
+    let first = |ghost| render(rng_for(1, 21, 0), 299, &[], true, Recipe::FULL, ghost);
+    let ((with, ring), (without, _)) = (first(false), first(true));
+    let c0 = augment::contrast_along(
+        &without,
+        &with,
+        &ring.unwrap().arc_points(64),
+        299.0 / 128.0,
+    );
+    assert!(c0 < MIN, "first draw: contrast {c0:.3}");
+    let (img, _, c) = visible_ring(1, 21, 299, &[], recipe);
+    assert!(c >= MIN && img != with, "kept draw: contrast {c:.3}");
+    // Without the option the first draw is what the set holds (the shipped model's set).
+    let (img0, _, _) = sample_with(1, 21, 299, &[], true, Recipe::FULL);
+    assert!(img0 == with);
+    // And a plain, unaugmented ring on a flat background shows strongly.
+    let plain = Recipe {
+        augment: false,
+        full_arc: true,
+        plain: Some([0.3, 0.3, 0.3]),
+        min_contrast: 0.0,
+    };
+    let (with, ring) = render(rng_for(3, 0, 0), 299, &[], true, plain, false);
+    let (without, _) = render(rng_for(3, 0, 0), 299, &[], true, plain, true);
+    let c = augment::contrast_along(
+        &without,
+        &with,
+        &ring.unwrap().arc_points(64),
+        299.0 / 128.0,
+    );
+    assert!(c > 0.1, "plain ring: contrast {c:.3}");
 }
