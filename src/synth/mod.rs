@@ -239,6 +239,8 @@ const NETWORK_INPUT_PX: f64 = 128.0;
 pub const SUGGESTED_MIN_CONTRAST: f32 = 0.06;
 /// Draws of a ring (each a fresh stream) before the most visible one is kept anyway.
 const RING_TRIES: u64 = 8;
+/// The stream of a ring's second draw; the later ones follow it (0–2 are taken, see [`rng_for`]).
+const RETRY_STREAM: u64 = 16;
 
 /// A picture with a ring that shows: the first of up to [`RING_TRIES`] streams whose ring changes
 /// the image by at least `recipe.min_contrast` along its arc at the network's resolution; else the
@@ -251,15 +253,15 @@ fn visible_ring(
     backgrounds: &[RgbImage],
     recipe: Recipe,
 ) -> (RgbImage, Option<Ring>, f32) {
-    let cell = n as f64 / NETWORK_INPUT_PX;
     let mut best: Option<(f32, RgbImage, Option<Ring>)> = None;
     for attempt in 0..RING_TRIES {
-        let stream = if attempt == 0 { 0 } else { 15 + attempt };
-        let rng = rng_for(seed, index, stream);
-        let (img, ring) = render(rng.clone(), n, backgrounds, true, recipe, false);
-        let (without, _) = render(rng, n, backgrounds, true, recipe, true);
-        let pts = ring.as_ref().map(|r| r.arc_points(64)).unwrap_or_default();
-        let c = augment::contrast_along(&without, &img, &pts, cell);
+        let stream = if attempt == 0 {
+            0
+        } else {
+            RETRY_STREAM + attempt - 1
+        };
+        let (img, ring, c) =
+            render_with_contrast(rng_for(seed, index, stream), n, backgrounds, recipe);
         if c >= recipe.min_contrast {
             return (img, ring, c);
         }
@@ -268,6 +270,21 @@ fn visible_ring(
         }
     }
     let (c, img, ring) = best.expect("at least one try");
+    (img, ring, c)
+}
+
+/// The image with a ring from `rng`, and the ring's contrast at the network's resolution: the
+/// same stream rendered again with the ring drawn out of sight is the picture without it.
+fn render_with_contrast(
+    rng: ChaCha8Rng,
+    n: usize,
+    backgrounds: &[RgbImage],
+    recipe: Recipe,
+) -> (RgbImage, Option<Ring>, f32) {
+    let (img, ring) = render(rng.clone(), n, backgrounds, true, recipe, false);
+    let (without, _) = render(rng, n, backgrounds, true, recipe, true);
+    let pts = ring.as_ref().map(|r| r.arc_points(64)).unwrap_or_default();
+    let c = augment::contrast_along(&without, &img, &pts, n as f64 / NETWORK_INPUT_PX);
     (img, ring, c)
 }
 

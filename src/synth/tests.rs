@@ -380,14 +380,7 @@ fn every_ring_labelled_present_shows_at_the_networks_resolution() {
     }
     // Image 21 of seed 1 (the training set's) is one whose first ring the augmentations hid:
     // the generator kept another draw.
-    let first = |ghost| render(rng_for(1, 21, 0), 299, &[], true, Recipe::FULL, ghost);
-    let ((with, ring), (without, _)) = (first(false), first(true));
-    let c0 = augment::contrast_along(
-        &without,
-        &with,
-        &ring.unwrap().arc_points(64),
-        299.0 / 128.0,
-    );
+    let (with, _, c0) = render_with_contrast(rng_for(1, 21, 0), 299, &[], Recipe::FULL);
     assert!(c0 < MIN, "first draw: contrast {c0:.3}");
     let (img, _, c) = visible_ring(1, 21, 299, &[], recipe);
     assert!(c >= MIN && img != with, "kept draw: contrast {c:.3}");
@@ -401,13 +394,6 @@ fn every_ring_labelled_present_shows_at_the_networks_resolution() {
         plain: Some([0.3, 0.3, 0.3]),
         min_contrast: 0.0,
     };
-    let (with, ring) = render(rng_for(3, 0, 0), 299, &[], true, plain, false);
-    let (without, _) = render(rng_for(3, 0, 0), 299, &[], true, plain, true);
-    let c = augment::contrast_along(
-        &without,
-        &with,
-        &ring.unwrap().arc_points(64),
-        299.0 / 128.0,
-    );
+    let (_, _, c) = render_with_contrast(rng_for(3, 0, 0), 299, &[], plain);
     assert!(c > 0.1, "plain ring: contrast {c:.3}");
 }
