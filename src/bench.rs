@@ -7,7 +7,7 @@
 //! tensor, one thread, so the two runtimes are compared on the same file and the same bytes.
 
 use crate::control::{roi_around, sliding_windows, ControllerParams};
-use crate::detect::cnn::{CnnDetector, CnnParams};
+use crate::detect::cnn::{plan_for_cpu, CnnDetector, CnnParams, Layout};
 use crate::detect::refine::refine_ellipse;
 use crate::detect::traditional::{TraditionalDetector, TraditionalParams};
 use crate::detect::{DetectError, Detector};
@@ -79,8 +79,13 @@ pub struct ModelBench {
     pub model: String,
     pub input_side: usize,
     pub file_bytes: u64,
-    /// tract, the network alone (input tensor ready).
+    /// tract, the network alone (input tensor ready), as the detector plans it.
     pub tract: Timing,
+    /// Whether that plan runs the convolutions channel-last (the detector's default).
+    pub channels_last: bool,
+    /// tract on the same input with the convolutions left as exported (NCHW), timed alternately
+    /// with `tract` so that both see the same machine; `None` when the two plans are the same.
+    pub tract_as_exported: Option<Timing>,
     /// onnxruntime, one thread, same input; `None` when unavailable.
     pub onnxruntime: Option<Timing>,
     /// Why onnxruntime was not timed.
@@ -122,6 +127,29 @@ pub struct BenchReport {
     pub threads: usize,
     pub models: Vec<ModelBench>,
     pub stages: StageBench,
+}
+
+/// Times `a` and `b` alternately, call by call, so that a noisy machine slows both alike.
+fn time_pair(
+    n: usize,
+    warmup: usize,
+    mut a: impl FnMut(),
+    mut b: impl FnMut(),
+) -> (Timing, Timing) {
+    for _ in 0..warmup {
+        a();
+        b();
+    }
+    let (mut sa, mut sb) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    for _ in 0..n {
+        let t = Instant::now();
+        a();
+        sa.push(t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        b();
+        sb.push(t.elapsed().as_secs_f64());
+    }
+    (Timing::from_seconds(sa), Timing::from_seconds(sb))
 }
 
 fn time_it(n: usize, warmup: usize, mut f: impl FnMut()) -> Timing {
@@ -272,9 +300,38 @@ fn bench_model(
         .copied()
         .collect();
     let tract_out = det.run_input(input.clone()).map_err(model_err)?;
-    let tract = time_it(o.iterations, o.warmup, || {
-        let _ = det.run_input(input.clone());
-    });
+    let as_exported = if det.channels_last() {
+        Some(CnnDetector::with_layout(
+            CnnParams {
+                model: Some(path.to_path_buf()),
+                ..CnnParams::default()
+            },
+            Layout::AsExported,
+        )?)
+    } else {
+        None
+    };
+    let (tract, tract_as_exported) = match &as_exported {
+        Some(other) => {
+            let (a, b) = time_pair(
+                o.iterations,
+                o.warmup,
+                || {
+                    let _ = det.run_input(input.clone());
+                },
+                || {
+                    let _ = other.run_input(input.clone());
+                },
+            );
+            (a, Some(b))
+        }
+        None => (
+            time_it(o.iterations, o.warmup, || {
+                let _ = det.run_input(input.clone());
+            }),
+            None,
+        ),
+    };
     let side = det.input_side();
     let (onnxruntime, note, diff) = match &o.python {
         None => (
@@ -300,6 +357,8 @@ fn bench_model(
         file_bytes: std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
         ratio: onnxruntime.map(|t| tract.median_ms / t.median_ms),
         tract,
+        channels_last: det.channels_last(),
+        tract_as_exported,
         onnxruntime,
         onnxruntime_note: note,
         max_abs_diff: diff,
@@ -316,11 +375,9 @@ fn batched_time(
 ) -> Result<Timing, String> {
     use tract_onnx::prelude::*;
     let n = inputs.len();
-    let plan = tract_onnx::onnx()
+    let (plan, _) = tract_onnx::onnx()
         .model_for_path(path)
-        .and_then(|m| m.with_input_fact(0, f32::fact([n, 3, side, side]).into()))
-        .and_then(|m| m.into_optimized())
-        .and_then(|m| m.into_runnable())
+        .and_then(|m| plan_for_cpu(m, &[n, 3, side, side], Layout::ChannelsLast))
         .map_err(|e| format!("cannot plan a batch of {n}: {e}"))?;
     let mut data: Vec<f32> = Vec::with_capacity(n * 3 * side * side);
     for t in inputs {
@@ -491,22 +548,34 @@ impl BenchReport {
         );
         let _ = writeln!(
             s,
-            "{:<40} {:>6} {:>9} {:>17} {:>17} {:>9} {:>10}",
-            "model", "input", "size KiB", "tract", "onnxruntime", "tract/ort", "max |diff|"
+            "{:<40} {:>6} {:>9} {:>17} {:>17} {:>17} {:>9} {:>10}",
+            "model",
+            "input",
+            "size KiB",
+            "tract",
+            "tract as exported",
+            "onnxruntime",
+            "tract/ort",
+            "max |diff|"
         );
+        let ms = |t: Option<Timing>| {
+            t.map(|t| format!("{:.2} / {:.2}", t.median_ms, t.p90_ms))
+                .unwrap_or_else(|| "-".into())
+        };
         for m in &self.models {
-            let ort = m
-                .onnxruntime
-                .map(|t| format!("{:.2} / {:.2}", t.median_ms, t.p90_ms))
-                .unwrap_or_else(|| "-".into());
             let _ = writeln!(
                 s,
-                "{:<40} {:>6} {:>9.0} {:>17} {:>17} {:>9} {:>10}",
+                "{:<40} {:>6} {:>9.0} {:>17} {:>17} {:>17} {:>9} {:>10}",
                 m.model,
                 m.input_side,
                 m.file_bytes as f64 / 1024.0,
-                format!("{:.2} / {:.2}", m.tract.median_ms, m.tract.p90_ms),
-                ort,
+                format!(
+                    "{} {}",
+                    if m.channels_last { "NHWC" } else { "NCHW" },
+                    ms(Some(m.tract))
+                ),
+                ms(m.tract_as_exported),
+                ms(m.onnxruntime),
                 m.ratio
                     .map(|r| format!("{r:.2}"))
                     .unwrap_or_else(|| "-".into()),

@@ -4,7 +4,7 @@
 //! tests check the machinery, not detection quality.)
 
 mod util;
-use ptzloc::detect::cnn::{CnnDetector, CnnParams, LedColour};
+use ptzloc::detect::cnn::{CnnDetector, CnnParams, Layout, LedColour};
 use ptzloc::detect::{DetectError, Detector};
 use std::path::{Path, PathBuf};
 
@@ -49,6 +49,47 @@ fn tract_matches_onnxruntime_on_the_same_input() {
                 "{} column {k}: tract {a} vs onnxruntime {b}",
                 c["input"]
             );
+        }
+    }
+}
+
+#[test]
+fn the_network_runs_channel_last_and_computes_what_the_exported_layout_does() {
+    // The detector plans its convolutions channel-last (the fast layout for tract's depthwise
+    // kernels); the plan as exported must give the same numbers, for our tiny network and the
+    // shipped one alike.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/ellipse_cnn.onnx");
+    for model in [fixtures().join("tiny.onnx"), shipped] {
+        let params = CnnParams {
+            model: Some(model.clone()),
+            refine: false,
+            ..CnnParams::default()
+        };
+        let fast = CnnDetector::new(params.clone()).unwrap();
+        let plain = CnnDetector::with_layout(params, Layout::AsExported).unwrap();
+        assert!(
+            fast.channels_last(),
+            "{}: not planned channel-last",
+            model.display()
+        );
+        assert!(!plain.channels_last());
+        for c in cases() {
+            let roi = image::open(fixtures().join(c["roi"].as_str().unwrap()))
+                .unwrap()
+                .to_rgb8();
+            let (a, b) = (
+                fast.raw_output(&roi).unwrap(),
+                plain.raw_output(&roi).unwrap(),
+            );
+            for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+                // The same float32 sums in another order: 1e-5 relative to the value's scale.
+                assert!(
+                    (x - y).abs() <= 1e-5 * (1.0 + y.abs()),
+                    "{} on {} column {k}: channel-last {x} vs as exported {y}",
+                    model.display(),
+                    c["roi"]
+                );
+            }
         }
     }
 }

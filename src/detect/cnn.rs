@@ -134,11 +134,14 @@ impl CnnParams {
     }
 }
 
-type Plan = Arc<TypedRunnableModel>;
+/// A model optimised and made runnable for one input shape.
+pub type Plan = Arc<TypedRunnableModel>;
 
 /// The CNN detector: load and optimise once for a fixed input shape, then one run per ROI.
 pub struct CnnDetector {
     plan: Plan,
+    /// Whether the plan runs its convolutions channel-last (see [`plan_for_cpu`]).
+    channels_last: bool,
     side: usize,
     params: CnnParams,
     /// The traditional detector of the assist (None when `assist` is off).
@@ -149,6 +152,47 @@ pub struct CnnDetector {
     last_stage: Option<Stage>,
 }
 
+/// tract's rewrite that runs every convolution channel-last (NHWC) instead of as exported.
+const CHANNELS_LAST: &str = "conv_nhwc";
+
+/// The memory layout tract runs the network's convolutions in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// Channel-last (NHWC), the default: see [`plan_for_cpu`].
+    ChannelsLast,
+    /// As the ONNX file has it (NCHW); kept for `ptzloc bench` to compare against.
+    AsExported,
+}
+
+/// Types, declutters and optimises the model for a fixed input of `shape`, with its
+/// convolutions rewritten channel-last when `layout` asks and this tract has the rewrite.
+///
+/// Why channel-last: MobileNetV2's depthwise 3×3 convolutions, on NCHW, run plane by plane and
+/// spend most of their time at the borders of the small late planes (1.1–2.4 GFLOP/s, half the
+/// network's time in tract 0.23); channel-last they run vectorised across channels. Only the
+/// input's one transpose is added (the 1×1 convolutions between them follow the layout), and
+/// the outputs are the same up to float rounding. Returns the plan and whether it runs
+/// channel-last.
+pub fn plan_for_cpu(
+    model: InferenceModel,
+    shape: &[usize],
+    layout: Layout,
+) -> TractResult<(Plan, bool)> {
+    let typed = model
+        .with_input_fact(0, f32::fact(shape).into())?
+        .into_typed()?
+        .into_decluttered()?;
+    let rewrite = match layout {
+        Layout::ChannelsLast => tract_onnx::tract_core::transform::get_transform(CHANNELS_LAST)?,
+        Layout::AsExported => None,
+    };
+    let (typed, channels_last) = match rewrite {
+        Some(t) => (t.transform_into(typed)?.into_decluttered()?, true),
+        None => (typed, false),
+    };
+    Ok((typed.into_optimized()?.into_runnable()?, channels_last))
+}
+
 fn load_err(name: &str, e: impl std::fmt::Display) -> DetectError {
     DetectError::Model {
         path: name.to_string(),
@@ -157,8 +201,13 @@ fn load_err(name: &str, e: impl std::fmt::Display) -> DetectError {
 }
 
 impl CnnDetector {
-    /// Loads the model named in `params` (or the embedded one).
+    /// Loads the model named in `params` (or the first of [`default_model_paths`]).
     pub fn new(params: CnnParams) -> Result<Self, DetectError> {
+        Self::with_layout(params, Layout::ChannelsLast)
+    }
+
+    /// [`CnnDetector::new`] with the convolutions run in `layout`.
+    pub fn with_layout(params: CnnParams, layout: Layout) -> Result<Self, DetectError> {
         params.validate()?;
         let path = match &params.model {
             Some(p) => p.clone(),
@@ -182,11 +231,21 @@ impl CnnDetector {
         };
         let name = path.display().to_string();
         let bytes = std::fs::read(&path).map_err(|e| load_err(&name, e))?;
-        Self::from_bytes(&bytes, &name, params)
+        Self::from_bytes_with_layout(&bytes, &name, params, layout)
     }
 
     /// Loads a model from ONNX bytes; `name` says where they came from in errors.
     pub fn from_bytes(bytes: &[u8], name: &str, params: CnnParams) -> Result<Self, DetectError> {
+        Self::from_bytes_with_layout(bytes, name, params, Layout::ChannelsLast)
+    }
+
+    /// [`CnnDetector::from_bytes`] with the convolutions run in `layout`.
+    pub fn from_bytes_with_layout(
+        bytes: &[u8],
+        name: &str,
+        params: CnnParams,
+        layout: Layout,
+    ) -> Result<Self, DetectError> {
         let model = tract_onnx::onnx()
             .model_for_read(&mut std::io::Cursor::new(bytes))
             .map_err(|e| load_err(name, format!("not a loadable ONNX model: {e}")))?;
@@ -214,13 +273,11 @@ impl CnnDetector {
         } else {
             None
         };
-        let plan = model
-            .with_input_fact(0, f32::fact([1, 3, side, side]).into())
-            .and_then(|m| m.into_optimized())
-            .and_then(|m| m.into_runnable())
-            .map_err(|e| load_err(name, e))?;
+        let (plan, channels_last) =
+            plan_for_cpu(model, &[1, 3, side, side], layout).map_err(|e| load_err(name, e))?;
         let det = CnnDetector {
             plan,
+            channels_last,
             side,
             params,
             assist,
@@ -236,6 +293,11 @@ impl CnnDetector {
     /// Network input side S.
     pub fn input_side(&self) -> usize {
         self.side
+    }
+
+    /// Whether tract runs the network's convolutions channel-last (the fast layout here).
+    pub fn channels_last(&self) -> bool {
+        self.channels_last
     }
 
     /// The CNN's own answer for the last ROI, before refinement.
