@@ -308,22 +308,15 @@ impl CnnDetector {
     /// The input tensor for a square ROI (resized, channel-swapped, scaled to [0, 1]).
     pub fn input_tensor(&self, roi: &RgbImage) -> Tensor {
         let s = self.side as u32;
-        let small = if roi.dimensions() == (s, s) {
-            roi.clone()
-        } else {
-            super::resize::resize_bilinear_aa(roi, s, s)
-        };
+        let planes = super::resize::resize_planar(roi, s, s);
         let (r, g, b) = match self.params.led_colour {
             LedColour::Green => (0, 1, 2),
             LedColour::Red => (1, 0, 2),
             LedColour::Blue => (0, 2, 1),
         };
-        let n = (s * s) as usize;
-        let mut data = vec![0f32; 3 * n];
-        for (i, p) in small.pixels().enumerate() {
-            data[i] = p.0[r] as f32 / 255.0;
-            data[n + i] = p.0[g] as f32 / 255.0;
-            data[2 * n + i] = p.0[b] as f32 / 255.0;
+        let mut data = Vec::with_capacity(3 * planes[0].len());
+        for c in [r, g, b] {
+            data.extend(planes[c].iter().map(|&v| v as f32 / 255.0));
         }
         Tensor::from_shape(&[1, 3, self.side, self.side], &data).expect("shape matches data")
     }

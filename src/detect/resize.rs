@@ -58,35 +58,54 @@ fn clip8(acc: i32) -> u8 {
     (acc >> PRECISION_BITS).clamp(0, 255) as u8
 }
 
-/// Resizes `img` to `w`×`h`: a horizontal pass into 8-bit rows, then a vertical pass.
-///
-/// Accumulators are i32, as in the reference: the weights of one pixel sum to 2^22 within a few
-/// units, so 255 · that sum plus the rounding half stays below 2^30. The vertical pass adds whole
-/// rows tap by tap (the compiler vectorises it); integer sums in any order are the same bytes.
-pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
-    let (iw, ih) = (img.width() as usize, img.height() as usize);
-    let (w, h) = (w as usize, h as usize);
-    let src = img.as_raw();
-    // Bytes per input row and per output row.
-    let (src_row, row) = (iw * 3, w * 3);
+/// The taps of every output pixel padded to one length `k` (zero weights where a pixel has
+/// fewer), each window moved to fit inside the input: `starts[i]` and `weights[i*k..(i+1)*k]`.
+/// Zero weights add nothing to an integer sum, so the bytes are those of the unpadded taps.
+fn padded_taps(input: usize, output: usize) -> (usize, Vec<usize>, Vec<i32>) {
+    let t = taps(input, output);
+    // Rounded up to a length `horizontal` has a compiled form for (448 -> 128 px has 7 taps).
+    let most = t.iter().map(|t| t.weights.len()).max().unwrap_or(0);
+    let k = match most {
+        0..=4 => 4,
+        5..=8 => 8,
+        9..=16 => 16,
+        n => n,
+    }
+    .min(input);
+    let mut starts = Vec::with_capacity(output);
+    let mut weights = vec![0i32; output * k];
+    for (i, tp) in t.iter().enumerate() {
+        let start = tp.start.min(input - k);
+        let shift = tp.start - start;
+        weights[i * k + shift..i * k + shift + tp.weights.len()].copy_from_slice(&tp.weights);
+        starts.push(start);
+    }
+    (k, starts, weights)
+}
+
+/// The horizontal pass over interleaved RGB rows: `dst[y][x][c] = Σ_j src[y][start_x + j][c] ·
+/// w[x][j]`, rounded to 8 bits. `K` is the padded tap count when known at compile time (the
+/// tap loop then unrolls), 0 for any other count (`k`).
+fn horizontal<const K: usize>(
+    src: &[u8],
+    iw: usize,
+    dst: &mut [u8],
+    w: usize,
+    k: usize,
+    starts: &[usize],
+    weights: &[i32],
+) {
     let half = 1i32 << (PRECISION_BITS - 1);
-    let tx = taps(iw, w);
-    let ty = taps(ih, h);
-    // Horizontal pass, only over the rows some output row needs.
-    let row_lo = ty.first().map_or(0, |t| t.start);
-    let row_hi = ty
-        .last()
-        .map_or(0, |t| t.start + t.weights.len())
-        .max(row_lo);
-    let mut mid = vec![0u8; (row_hi - row_lo) * row];
-    for (srow, drow) in src[row_lo * src_row..row_hi * src_row]
-        .chunks_exact(src_row)
-        .zip(mid.chunks_exact_mut(row))
-    {
-        for (t, d) in tx.iter().zip(drow.chunks_exact_mut(3)) {
-            let span = &srow[t.start * 3..(t.start + t.weights.len()) * 3];
+    let k = if K > 0 { K } else { k };
+    for (srow, drow) in src.chunks_exact(iw * 3).zip(dst.chunks_exact_mut(w * 3)) {
+        for ((d, &s), wt) in drow
+            .chunks_exact_mut(3)
+            .zip(starts)
+            .zip(weights.chunks_exact(k))
+        {
+            let span = &srow[s * 3..(s + k) * 3];
             let mut acc = [half; 3];
-            for (p, &wt) in span.chunks_exact(3).zip(&t.weights) {
+            for (p, &wt) in span.chunks_exact(3).zip(wt) {
                 acc[0] += p[0] as i32 * wt;
                 acc[1] += p[1] as i32 * wt;
                 acc[2] += p[2] as i32 * wt;
@@ -95,6 +114,38 @@ pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
             d[1] = clip8(acc[1]);
             d[2] = clip8(acc[2]);
         }
+    }
+}
+
+/// Resizes `img` to `w`×`h` into an interleaved RGB buffer: a horizontal pass into 8-bit rows,
+/// then a vertical pass.
+///
+/// Accumulators are i32, as in the reference: the weights of one pixel sum to 2^22 within a few
+/// units, so 255 · that sum plus the rounding half stays below 2^30. The vertical pass adds whole
+/// rows tap by tap (the compiler vectorises it); integer sums in any order are the same bytes.
+fn resize_rgb(img: &RgbImage, w: usize, h: usize) -> Vec<u8> {
+    let (iw, ih) = (img.width() as usize, img.height() as usize);
+    if iw == 0 || ih == 0 || w == 0 || h == 0 {
+        return vec![0; w * h * 3];
+    }
+    let src = img.as_raw();
+    let row = w * 3;
+    let half = 1i32 << (PRECISION_BITS - 1);
+    let (kx, sx, wx) = padded_taps(iw, w);
+    let ty = taps(ih, h);
+    // Horizontal pass, only over the rows some output row needs.
+    let row_lo = ty.first().map_or(0, |t| t.start);
+    let row_hi = ty
+        .last()
+        .map_or(0, |t| t.start + t.weights.len())
+        .max(row_lo);
+    let rows = &src[row_lo * iw * 3..row_hi * iw * 3];
+    let mut mid = vec![0u8; (row_hi - row_lo) * row];
+    match kx {
+        4 => horizontal::<4>(rows, iw, &mut mid, w, kx, &sx, &wx),
+        8 => horizontal::<8>(rows, iw, &mut mid, w, kx, &sx, &wx),
+        16 => horizontal::<16>(rows, iw, &mut mid, w, kx, &sx, &wx),
+        _ => horizontal::<0>(rows, iw, &mut mid, w, kx, &sx, &wx),
     }
     // Vertical pass: each output row is the weighted sum of its taps' rows.
     let mut out = vec![0u8; h * row];
@@ -111,7 +162,26 @@ pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
             *d = clip8(a);
         }
     }
-    RgbImage::from_raw(w as u32, h as u32, out).expect("buffer matches the size")
+    out
+}
+
+/// Resizes `img` to `w`×`h` (the training contract's filter, see the module's note).
+pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
+    let out = resize_rgb(img, w as usize, h as usize);
+    RgbImage::from_raw(w, h, out).expect("buffer matches the size")
+}
+
+/// [`resize_bilinear_aa`] split into three planes (the channels in order, each `w*h` bytes, row
+/// by row), the layout of the network's input tensor.
+pub fn resize_planar(img: &RgbImage, w: u32, h: u32) -> [Vec<u8>; 3] {
+    let rgb = resize_rgb(img, w as usize, h as usize);
+    let n = rgb.len() / 3;
+    let mut planes = [vec![0u8; n], vec![0u8; n], vec![0u8; n]];
+    let [r, g, b] = &mut planes;
+    for (((p, r), g), b) in rgb.chunks_exact(3).zip(r).zip(g).zip(b) {
+        (*r, *g, *b) = (p[0], p[1], p[2]);
+    }
+    planes
 }
 
 #[cfg(test)]
@@ -132,6 +202,72 @@ mod tests {
                 );
                 assert!(tp.start + tp.weights.len() <= i);
             }
+        }
+    }
+
+    /// The filter written out plainly: each output pixel's own taps, channel by channel.
+    fn reference(img: &RgbImage, w: u32, h: u32) -> RgbImage {
+        let (tx, ty) = (
+            taps(img.width() as usize, w as usize),
+            taps(img.height() as usize, h as usize),
+        );
+        let half = 1i32 << (PRECISION_BITS - 1);
+        let mid: Vec<Vec<[u8; 3]>> = (0..img.height())
+            .map(|y| {
+                tx.iter()
+                    .map(|t| {
+                        let mut px = [0u8; 3];
+                        for (c, out) in px.iter_mut().enumerate() {
+                            let acc = t.weights.iter().enumerate().fold(half, |a, (j, &wt)| {
+                                a + img.get_pixel((t.start + j) as u32, y).0[c] as i32 * wt
+                            });
+                            *out = clip8(acc);
+                        }
+                        px
+                    })
+                    .collect()
+            })
+            .collect();
+        RgbImage::from_fn(w, h, |x, y| {
+            let t = &ty[y as usize];
+            let mut px = [0u8; 3];
+            for (c, out) in px.iter_mut().enumerate() {
+                let acc = t.weights.iter().enumerate().fold(half, |a, (j, &wt)| {
+                    a + mid[t.start + j][x as usize][c] as i32 * wt
+                });
+                *out = clip8(acc);
+            }
+            image::Rgb(px)
+        })
+    }
+
+    #[test]
+    fn padded_planar_passes_give_the_plain_filters_bytes() {
+        // Downscales with 8 taps (448 -> 128), other tap counts, upscales, and a tiny input.
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for (iw, ih, w, h) in [
+            (448, 448, 128, 128),
+            (300, 200, 128, 90),
+            (200, 200, 50, 50),
+            (50, 40, 128, 128),
+            (7, 5, 3, 2),
+            (64, 64, 64, 64),
+        ] {
+            let img = RgbImage::from_fn(iw, ih, |_, _| {
+                let mut px = [0u8; 3];
+                for v in &mut px {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    *v = (state >> 24) as u8;
+                }
+                image::Rgb(px)
+            });
+            assert_eq!(
+                resize_bilinear_aa(&img, w, h),
+                reference(&img, w, h),
+                "{iw}x{ih} -> {w}x{h}"
+            );
         }
     }
 
