@@ -28,8 +28,14 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--calib", required=True, type=Path, help="synth folder (calibration and checks)")
     p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--spec", nargs="+", default=DEFAULT_SPECS, help="WIDTH:INPUT:HEAD, e.g. 0.5:128:spatial")
+    p.add_argument(
+        "--spec",
+        nargs="+",
+        action="extend",
+        help=f"WIDTH:INPUT:HEAD, e.g. 0.5:128:spatial; repeatable (default: {' '.join(DEFAULT_SPECS)})",
+    )
     a = p.parse_args(argv)
+    a.spec = a.spec or DEFAULT_SPECS
     a.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(0)
     for spec in a.spec:
