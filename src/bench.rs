@@ -7,7 +7,7 @@
 //! tensor, one thread, so the two runtimes are compared on the same file and the same bytes.
 
 use crate::control::{roi_around, sliding_windows, ControllerParams};
-use crate::detect::cnn::{plan_for_cpu, CnnDetector, CnnParams, Layout};
+use crate::detect::cnn::{plan_for_cpu, CnnDetector, CnnParams, Layout, Rewrite};
 use crate::detect::refine::refine_ellipse;
 use crate::detect::traditional::{TraditionalDetector, TraditionalParams};
 use crate::detect::{DetectError, Detector};
@@ -81,11 +81,12 @@ pub struct ModelBench {
     pub file_bytes: u64,
     /// tract, the network alone (input tensor ready), as the detector plans it.
     pub tract: Timing,
-    /// Whether that plan runs the convolutions channel-last (the detector's default).
-    pub channels_last: bool,
-    /// tract on the same input with the convolutions left as exported (NCHW), timed alternately
-    /// with `tract` so that both see the same machine; `None` when the two plans are the same.
-    pub tract_as_exported: Option<Timing>,
+    /// How many of the network's convolutions that plan runs channel-last.
+    pub rewrite: Rewrite,
+    /// tract's own plan of the same file on the same input (no channel-last rewrite), timed call
+    /// by call alternately with `tract` so that both see the same machine; `None` when the
+    /// rewrite moved no convolution (the two plans are then the same).
+    pub tract_default: Option<Timing>,
     /// onnxruntime, one thread, same input; `None` when unavailable.
     pub onnxruntime: Option<Timing>,
     /// Why onnxruntime was not timed.
@@ -129,7 +130,8 @@ pub struct BenchReport {
     pub stages: StageBench,
 }
 
-/// Times `a` and `b` alternately, call by call, so that a noisy machine slows both alike.
+/// Times `a` and `b` alternately, call by call, so that a noisy machine slows both alike; the
+/// order flips every call (a b, b a, …), so that neither always runs in the other's wake.
 fn time_pair(
     n: usize,
     warmup: usize,
@@ -141,13 +143,19 @@ fn time_pair(
         b();
     }
     let (mut sa, mut sb) = (Vec::with_capacity(n), Vec::with_capacity(n));
-    for _ in 0..n {
+    let time = |f: &mut dyn FnMut(), into: &mut Vec<f64>| {
         let t = Instant::now();
-        a();
-        sa.push(t.elapsed().as_secs_f64());
-        let t = Instant::now();
-        b();
-        sb.push(t.elapsed().as_secs_f64());
+        f();
+        into.push(t.elapsed().as_secs_f64());
+    };
+    for i in 0..n {
+        if i % 2 == 0 {
+            time(&mut a, &mut sa);
+            time(&mut b, &mut sb);
+        } else {
+            time(&mut b, &mut sb);
+            time(&mut a, &mut sa);
+        }
     }
     (Timing::from_seconds(sa), Timing::from_seconds(sb))
 }
@@ -300,18 +308,18 @@ fn bench_model(
         .copied()
         .collect();
     let tract_out = det.run_input(input.clone()).map_err(model_err)?;
-    let as_exported = if det.channels_last() {
+    let tract_default_plan = if det.rewrite().channel_last > 0 {
         Some(CnnDetector::with_layout(
             CnnParams {
                 model: Some(path.to_path_buf()),
                 ..CnnParams::default()
             },
-            Layout::AsExported,
+            Layout::TractDefault,
         )?)
     } else {
         None
     };
-    let (tract, tract_as_exported) = match &as_exported {
+    let (tract, tract_default) = match &tract_default_plan {
         Some(other) => {
             let (a, b) = time_pair(
                 o.iterations,
@@ -357,8 +365,8 @@ fn bench_model(
         file_bytes: std::fs::metadata(path).map(|m| m.len()).unwrap_or(0),
         ratio: onnxruntime.map(|t| tract.median_ms / t.median_ms),
         tract,
-        channels_last: det.channels_last(),
-        tract_as_exported,
+        rewrite: det.rewrite(),
+        tract_default,
         onnxruntime,
         onnxruntime_note: note,
         max_abs_diff: diff,
@@ -548,12 +556,13 @@ impl BenchReport {
         );
         let _ = writeln!(
             s,
-            "{:<40} {:>6} {:>9} {:>17} {:>17} {:>17} {:>9} {:>10}",
+            "{:<40} {:>6} {:>9} {:>8} {:>17} {:>17} {:>17} {:>9} {:>10}",
             "model",
             "input",
             "size KiB",
+            "NHWC",
             "tract",
-            "tract as exported",
+            "tract default",
             "onnxruntime",
             "tract/ort",
             "max |diff|"
@@ -565,16 +574,13 @@ impl BenchReport {
         for m in &self.models {
             let _ = writeln!(
                 s,
-                "{:<40} {:>6} {:>9.0} {:>17} {:>17} {:>17} {:>9} {:>10}",
+                "{:<40} {:>6} {:>9.0} {:>8} {:>17} {:>17} {:>17} {:>9} {:>10}",
                 m.model,
                 m.input_side,
                 m.file_bytes as f64 / 1024.0,
-                format!(
-                    "{} {}",
-                    if m.channels_last { "NHWC" } else { "NCHW" },
-                    ms(Some(m.tract))
-                ),
-                ms(m.tract_as_exported),
+                format!("{}/{}", m.rewrite.channel_last, m.rewrite.convolutions),
+                ms(Some(m.tract)),
+                ms(m.tract_default),
                 ms(m.onnxruntime),
                 m.ratio
                     .map(|r| format!("{r:.2}"))
@@ -587,6 +593,11 @@ impl BenchReport {
                 let _ = writeln!(s, "  onnxruntime: {n}");
             }
         }
+        let _ = writeln!(
+            s,
+            "(NHWC: convolutions the detector's plan rewrites channel-last, of all; tract default: \
+             the same file in tract's own plan, timed alternately with it)"
+        );
         let st = &self.stages;
         let _ = writeln!(
             s,

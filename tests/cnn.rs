@@ -54,25 +54,27 @@ fn tract_matches_onnxruntime_on_the_same_input() {
 }
 
 #[test]
-fn the_network_runs_channel_last_and_computes_what_the_exported_layout_does() {
-    // The detector plans its convolutions channel-last (the fast layout for tract's depthwise
-    // kernels); the plan as exported must give the same numbers, for our tiny network and the
-    // shipped one alike.
+fn every_convolution_runs_channel_last_and_computes_what_tracts_own_plan_does() {
+    // The detector rewrites its convolutions channel-last (the fast layout for tract's depthwise
+    // convolutions here); tract's own plan must give the same numbers, for our tiny network and
+    // the shipped one alike. The counts fail the test if this tract stops rewriting a layer.
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/ellipse_cnn.onnx");
-    for model in [fixtures().join("tiny.onnx"), shipped] {
+    for (model, convolutions) in [(fixtures().join("tiny.onnx"), 18), (shipped, 18)] {
         let params = CnnParams {
             model: Some(model.clone()),
             refine: false,
             ..CnnParams::default()
         };
         let fast = CnnDetector::new(params.clone()).unwrap();
-        let plain = CnnDetector::with_layout(params, Layout::AsExported).unwrap();
-        assert!(
-            fast.channels_last(),
-            "{}: not planned channel-last",
+        let plain = CnnDetector::with_layout(params, Layout::TractDefault).unwrap();
+        let (r, d) = (fast.rewrite(), plain.rewrite());
+        assert_eq!(
+            (r.convolutions, r.channel_last),
+            (convolutions, convolutions),
+            "{}",
             model.display()
         );
-        assert!(!plain.channels_last());
+        assert_eq!((d.convolutions, d.channel_last), (convolutions, 0));
         for c in cases() {
             let roi = image::open(fixtures().join(c["roi"].as_str().unwrap()))
                 .unwrap()
@@ -85,7 +87,7 @@ fn the_network_runs_channel_last_and_computes_what_the_exported_layout_does() {
                 // The same float32 sums in another order: 1e-5 relative to the value's scale.
                 assert!(
                     (x - y).abs() <= 1e-5 * (1.0 + y.abs()),
-                    "{} on {} column {k}: channel-last {x} vs as exported {y}",
+                    "{} on {} column {k}: channel-last {x} vs tract's own plan {y}",
                     model.display(),
                     c["roi"]
                 );

@@ -35,7 +35,7 @@ def main(argv=None) -> int:
         help=f"WIDTH:INPUT:HEAD, e.g. 0.5:128:spatial; repeatable (default: {' '.join(DEFAULT_SPECS)})",
     )
     a = p.parse_args(argv)
-    a.spec = a.spec or DEFAULT_SPECS
+    a.spec = a.spec or list(DEFAULT_SPECS)
     a.out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(0)
     for spec in a.spec:

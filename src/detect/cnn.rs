@@ -140,8 +140,8 @@ pub type Plan = Arc<TypedRunnableModel>;
 /// The CNN detector: load and optimise once for a fixed input shape, then one run per ROI.
 pub struct CnnDetector {
     plan: Plan,
-    /// Whether the plan runs its convolutions channel-last (see [`plan_for_cpu`]).
-    channels_last: bool,
+    /// What the channel-last rewrite did to the plan (see [`plan_for_cpu`]).
+    rewrite: Rewrite,
     side: usize,
     params: CnnParams,
     /// The traditional detector of the assist (None when `assist` is off).
@@ -152,45 +152,77 @@ pub struct CnnDetector {
     last_stage: Option<Stage>,
 }
 
-/// tract's rewrite that runs every convolution channel-last (NHWC) instead of as exported.
-const CHANNELS_LAST: &str = "conv_nhwc";
+/// The name of tract's rewrite that runs every convolution channel-last (NHWC).
+const CONV_NHWC: &str = "conv_nhwc";
 
-/// The memory layout tract runs the network's convolutions in.
+/// How tract is asked to plan the network's convolutions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Layout {
-    /// Channel-last (NHWC), the default: see [`plan_for_cpu`].
+    /// Every convolution rewritten channel-last (NHWC), the default: see [`plan_for_cpu`].
     ChannelsLast,
-    /// As the ONNX file has it (NCHW); kept for `ptzloc bench` to compare against.
-    AsExported,
+    /// tract's own plan, without the rewrite: NCHW as exported on x86; on hosts that have
+    /// tract's channel-inner depthwise kernel (aarch64) tract itself already moves the depthwise
+    /// convolutions of 16 channels or more channel-last. Kept for `ptzloc bench` to compare.
+    TractDefault,
+}
+
+/// What the channel-last rewrite did to one plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Rewrite {
+    /// The network's convolutions that tract keeps as such (its declutter turns the 1×1 ones
+    /// into matrix products, which follow the layout): MobileNetV2's 17 depthwise and its first.
+    pub convolutions: usize,
+    /// Those the rewrite moved channel-last (0 with [`Layout::TractDefault`], or where this
+    /// tract has no such rewrite).
+    pub channel_last: usize,
 }
 
 /// Types, declutters and optimises the model for a fixed input of `shape`, with its
 /// convolutions rewritten channel-last when `layout` asks and this tract has the rewrite.
 ///
-/// Why channel-last: MobileNetV2's depthwise 3×3 convolutions, on NCHW, run plane by plane and
-/// spend most of their time at the borders of the small late planes (1.1–2.4 GFLOP/s, half the
-/// network's time in tract 0.23); channel-last they run vectorised across channels. Only the
-/// input's one transpose is added (the 1×1 convolutions between them follow the layout), and
-/// the outputs are the same up to float rounding. Returns the plan and whether it runs
-/// channel-last.
+/// Why channel-last: tract 0.23's profile of the shipped file (`tract … -O dump --profile`) put
+/// half the network's time on x86 in its 17 depthwise 3×3 convolutions, at 1.1–2.4 GFLOP/s: on
+/// NCHW each runs channel plane by plane, and on the late 8×8 and 4×4 planes most of a plane is
+/// border. Channel-last, the channels are the inner loop. The 1×1 convolutions between them
+/// follow the layout, so the plan keeps one transpose, at the input (the same profile). The
+/// outputs are the same up to float rounding.
 pub fn plan_for_cpu(
     model: InferenceModel,
     shape: &[usize],
     layout: Layout,
-) -> TractResult<(Plan, bool)> {
+) -> TractResult<(Plan, Rewrite)> {
+    use tract_onnx::tract_core::ops::cnn::Conv;
     let typed = model
         .with_input_fact(0, f32::fact(shape).into())?
         .into_typed()?
         .into_decluttered()?;
+    let convolutions = typed.nodes().iter().filter(|n| n.op_is::<Conv>()).count();
     let rewrite = match layout {
-        Layout::ChannelsLast => tract_onnx::tract_core::transform::get_transform(CHANNELS_LAST)?,
-        Layout::AsExported => None,
+        Layout::ChannelsLast => tract_onnx::tract_core::transform::get_transform(CONV_NHWC)?,
+        Layout::TractDefault => None,
     };
-    let (typed, channels_last) = match rewrite {
-        Some(t) => (t.transform_into(typed)?.into_decluttered()?, true),
-        None => (typed, false),
+    let (typed, channel_last) = match rewrite {
+        Some(t) => {
+            let m = t.transform_into(typed)?;
+            // The rewrite wires a `<conv>.nhwc_in` transpose in front of each convolution it
+            // moves (folded away again by the optimiser's declutter).
+            let n = m
+                .nodes()
+                .iter()
+                .filter(|n| n.name.ends_with(".nhwc_in"))
+                .count();
+            (m, n)
+        }
+        None => (typed, 0),
     };
-    Ok((typed.into_optimized()?.into_runnable()?, channels_last))
+    let plan = typed.into_optimized()?.into_runnable()?;
+    Ok((
+        plan,
+        Rewrite {
+            convolutions,
+            channel_last,
+        },
+    ))
 }
 
 fn load_err(name: &str, e: impl std::fmt::Display) -> DetectError {
@@ -201,7 +233,7 @@ fn load_err(name: &str, e: impl std::fmt::Display) -> DetectError {
 }
 
 impl CnnDetector {
-    /// Loads the model named in `params` (or the first of [`default_model_paths`]).
+    /// Loads the model named in `params` (or the first of [`default_model_paths`] that exists).
     pub fn new(params: CnnParams) -> Result<Self, DetectError> {
         Self::with_layout(params, Layout::ChannelsLast)
     }
@@ -273,11 +305,11 @@ impl CnnDetector {
         } else {
             None
         };
-        let (plan, channels_last) =
+        let (plan, rewrite) =
             plan_for_cpu(model, &[1, 3, side, side], layout).map_err(|e| load_err(name, e))?;
         let det = CnnDetector {
             plan,
-            channels_last,
+            rewrite,
             side,
             params,
             assist,
@@ -295,9 +327,10 @@ impl CnnDetector {
         self.side
     }
 
-    /// Whether tract runs the network's convolutions channel-last (the fast layout here).
-    pub fn channels_last(&self) -> bool {
-        self.channels_last
+    /// What the channel-last rewrite did to the plan: how many of the network's convolutions
+    /// run channel-last (all of them with [`Layout::ChannelsLast`] on this tract).
+    pub fn rewrite(&self) -> Rewrite {
+        self.rewrite
     }
 
     /// The CNN's own answer for the last ROI, before refinement.

@@ -174,7 +174,12 @@ pub fn resize_bilinear_aa(img: &RgbImage, w: u32, h: u32) -> RgbImage {
 /// [`resize_bilinear_aa`] split into three planes (the channels in order, each `w*h` bytes, row
 /// by row), the layout of the network's input tensor.
 pub fn resize_planar(img: &RgbImage, w: u32, h: u32) -> [Vec<u8>; 3] {
-    let rgb = resize_rgb(img, w as usize, h as usize);
+    // At scale 1 the filter is the identity (one tap of weight 1): split the image as it is.
+    let rgb = if img.dimensions() == (w, h) {
+        std::borrow::Cow::Borrowed(img.as_raw())
+    } else {
+        std::borrow::Cow::Owned(resize_rgb(img, w as usize, h as usize))
+    };
     let n = rgb.len() / 3;
     let mut planes = [vec![0u8; n], vec![0u8; n], vec![0u8; n]];
     let [r, g, b] = &mut planes;
@@ -245,10 +250,13 @@ mod tests {
     fn padded_planar_passes_give_the_plain_filters_bytes() {
         // Downscales with 8 taps (448 -> 128), other tap counts, upscales, and a tiny input.
         let mut state = 0x2545_f491_4f6c_dd1du64;
+        // 16 taps (900 -> 128 px), more than 16 (2000 -> 64 px) and the identity too.
         for (iw, ih, w, h) in [
             (448, 448, 128, 128),
             (300, 200, 128, 90),
             (200, 200, 50, 50),
+            (900, 300, 128, 128),
+            (2000, 60, 64, 10),
             (50, 40, 128, 128),
             (7, 5, 3, 2),
             (64, 64, 64, 64),
@@ -263,11 +271,13 @@ mod tests {
                 }
                 image::Rgb(px)
             });
-            assert_eq!(
-                resize_bilinear_aa(&img, w, h),
-                reference(&img, w, h),
-                "{iw}x{ih} -> {w}x{h}"
-            );
+            let want = reference(&img, w, h);
+            assert_eq!(resize_bilinear_aa(&img, w, h), want, "{iw}x{ih} -> {w}x{h}");
+            let planes = resize_planar(&img, w, h);
+            for (c, plane) in planes.iter().enumerate() {
+                let channel: Vec<u8> = want.pixels().map(|p| p.0[c]).collect();
+                assert_eq!(plane, &channel, "{iw}x{ih} -> {w}x{h}, plane {c}");
+            }
         }
     }
 
