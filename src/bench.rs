@@ -84,9 +84,10 @@ pub struct ModelBench {
     /// How many of the network's convolutions that plan runs channel-last.
     pub rewrite: Rewrite,
     /// tract's own plan of the same file on the same input (no channel-last rewrite), timed call
-    /// by call alternately with `tract` so that both see the same machine; `None` when the
-    /// rewrite moved no convolution (the two plans are then the same).
-    pub tract_default: Option<Timing>,
+    /// by call alternately with `tract` so that both see the same machine.
+    pub tract_default: Timing,
+    /// How many convolutions tract's own plan runs channel-last.
+    pub tract_default_rewrite: Rewrite,
     /// onnxruntime, one thread, same input; `None` when unavailable.
     pub onnxruntime: Option<Timing>,
     /// Why onnxruntime was not timed.
@@ -308,38 +309,23 @@ fn bench_model(
         .copied()
         .collect();
     let tract_out = det.run_input(input.clone()).map_err(model_err)?;
-    let tract_default_plan = if det.rewrite().channel_last > 0 {
-        Some(CnnDetector::with_layout(
-            CnnParams {
-                model: Some(path.to_path_buf()),
-                ..CnnParams::default()
-            },
-            Layout::TractDefault,
-        )?)
-    } else {
-        None
-    };
-    let (tract, tract_default) = match &tract_default_plan {
-        Some(other) => {
-            let (a, b) = time_pair(
-                o.iterations,
-                o.warmup,
-                || {
-                    let _ = det.run_input(input.clone());
-                },
-                || {
-                    let _ = other.run_input(input.clone());
-                },
-            );
-            (a, Some(b))
-        }
-        None => (
-            time_it(o.iterations, o.warmup, || {
-                let _ = det.run_input(input.clone());
-            }),
-            None,
-        ),
-    };
+    let own_plan = CnnDetector::with_layout(
+        CnnParams {
+            model: Some(path.to_path_buf()),
+            ..CnnParams::default()
+        },
+        Layout::TractDefault,
+    )?;
+    let (tract, tract_default) = time_pair(
+        o.iterations,
+        o.warmup,
+        || {
+            let _ = det.run_input(input.clone());
+        },
+        || {
+            let _ = own_plan.run_input(input.clone());
+        },
+    );
     let side = det.input_side();
     let (onnxruntime, note, diff) = match &o.python {
         None => (
@@ -367,6 +353,7 @@ fn bench_model(
         tract,
         rewrite: det.rewrite(),
         tract_default,
+        tract_default_rewrite: own_plan.rewrite(),
         onnxruntime,
         onnxruntime_note: note,
         max_abs_diff: diff,
@@ -578,9 +565,14 @@ impl BenchReport {
                 m.model,
                 m.input_side,
                 m.file_bytes as f64 / 1024.0,
-                format!("{}/{}", m.rewrite.channel_last, m.rewrite.convolutions),
+                format!(
+                    "{}|{}/{}",
+                    m.rewrite.channel_last,
+                    m.tract_default_rewrite.channel_last,
+                    m.rewrite.convolutions
+                ),
                 ms(Some(m.tract)),
-                ms(m.tract_default),
+                ms(Some(m.tract_default)),
                 ms(m.onnxruntime),
                 m.ratio
                     .map(|r| format!("{r:.2}"))
@@ -595,8 +587,8 @@ impl BenchReport {
         }
         let _ = writeln!(
             s,
-            "(NHWC: convolutions the detector's plan rewrites channel-last, of all; tract default: \
-             the same file in tract's own plan, timed alternately with it)"
+            "(NHWC: convolutions run channel-last in the detector's plan | in tract's own plan, of \
+             all; tract default: the same file in tract's own plan, timed alternately with it)"
         );
         let st = &self.stages;
         let _ = writeln!(

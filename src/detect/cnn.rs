@@ -172,8 +172,8 @@ pub struct Rewrite {
     /// The network's convolutions that tract keeps as such (its declutter turns the 1×1 ones
     /// into matrix products, which follow the layout): MobileNetV2's 17 depthwise and its first.
     pub convolutions: usize,
-    /// Those the rewrite moved channel-last (0 with [`Layout::TractDefault`], or where this
-    /// tract has no such rewrite).
+    /// Those that run channel-last: all of them after the rewrite; in tract's own plan none on
+    /// x86, and on aarch64 the depthwise ones of 16 channels or more.
     pub channel_last: usize,
 }
 
@@ -197,24 +197,26 @@ pub fn plan_for_cpu(
         .into_typed()?
         .into_decluttered()?;
     let convolutions = typed.nodes().iter().filter(|n| n.op_is::<Conv>()).count();
-    let rewrite = match layout {
-        Layout::ChannelsLast => tract_onnx::tract_core::transform::get_transform(CONV_NHWC)?,
-        Layout::TractDefault => None,
-    };
-    let (typed, channel_last) = match rewrite {
-        Some(t) => {
-            let m = t.transform_into(typed)?;
-            // The rewrite wires a `<conv>.nhwc_in` transpose in front of each convolution it
-            // moves (folded away again by the optimiser's declutter).
-            let n = m
-                .nodes()
-                .iter()
-                .filter(|n| n.name.ends_with(".nhwc_in"))
-                .count();
-            (m, n)
+    let typed = match layout {
+        Layout::ChannelsLast => {
+            match tract_onnx::tract_core::transform::get_transform(CONV_NHWC)? {
+                Some(t) => t.transform_into(typed)?,
+                None => typed,
+            }
         }
-        None => (typed, 0),
+        Layout::TractDefault => typed,
     };
+    // Channel-last now: the convolutions whose data format says so, and the depthwise ones the
+    // rewrite lowered to tract's DepthWiseConv (channel-last by construction; tract's own plan
+    // makes that op only later, in the optimiser).
+    let channel_last = typed
+        .nodes()
+        .iter()
+        .filter(|n| match n.op_as::<Conv>() {
+            Some(c) => c.pool_spec.data_format.c_is_last(),
+            None => n.op.name() == "DepthWiseConv",
+        })
+        .count();
     let plan = typed.into_optimized()?.into_runnable()?;
     Ok((
         plan,
