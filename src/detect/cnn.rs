@@ -166,7 +166,7 @@ pub enum Layout {
     TractDefault,
 }
 
-/// What the channel-last rewrite did to one plan.
+/// How many of one plan's convolutions run channel-last.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct Rewrite {
     /// The network's convolutions that tract keeps as such (its declutter turns the 1×1 ones
@@ -178,7 +178,8 @@ pub struct Rewrite {
 }
 
 /// Types, declutters and optimises the model for a fixed input of `shape`, with its
-/// convolutions rewritten channel-last when `layout` asks and this tract has the rewrite.
+/// convolutions rewritten channel-last when `layout` asks and this tract has the rewrite (a
+/// tract without it plans as [`Layout::TractDefault`], and the count returned says so).
 ///
 /// Why channel-last: tract 0.23's profile of the shipped file (`tract … -O dump --profile`) put
 /// half the network's time on x86 in its 17 depthwise 3×3 convolutions, at 1.1–2.4 GFLOP/s: on
