@@ -554,10 +554,7 @@ impl BenchReport {
             "tract/ort",
             "max |diff|"
         );
-        let ms = |t: Option<Timing>| {
-            t.map(|t| format!("{:.2} / {:.2}", t.median_ms, t.p90_ms))
-                .unwrap_or_else(|| "-".into())
-        };
+        let ms = |t: Timing| format!("{:.2} / {:.2}", t.median_ms, t.p90_ms);
         for m in &self.models {
             let _ = writeln!(
                 s,
@@ -571,9 +568,9 @@ impl BenchReport {
                     m.tract_default_rewrite.channel_last,
                     m.rewrite.convolutions
                 ),
-                ms(Some(m.tract)),
-                ms(Some(m.tract_default)),
-                ms(m.onnxruntime),
+                ms(m.tract),
+                ms(m.tract_default),
+                m.onnxruntime.map(ms).unwrap_or_else(|| "-".into()),
                 m.ratio
                     .map(|r| format!("{r:.2}"))
                     .unwrap_or_else(|| "-".into()),

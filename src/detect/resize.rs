@@ -192,6 +192,8 @@ pub fn resize_planar(img: &RgbImage, w: u32, h: u32) -> [Vec<u8>; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn taps_sum_to_one_and_cover_the_input() {
@@ -249,7 +251,7 @@ mod tests {
     #[test]
     fn padded_planar_passes_give_the_plain_filters_bytes() {
         // Downscales with 8 taps (448 -> 128), other tap counts, upscales, and a tiny input.
-        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
         // 16 taps (900 -> 128 px), more than 16 (2000 -> 64 px) and the identity too.
         for (iw, ih, w, h) in [
             (448, 448, 128, 128),
@@ -261,16 +263,7 @@ mod tests {
             (7, 5, 3, 2),
             (64, 64, 64, 64),
         ] {
-            let img = RgbImage::from_fn(iw, ih, |_, _| {
-                let mut px = [0u8; 3];
-                for v in &mut px {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    *v = (state >> 24) as u8;
-                }
-                image::Rgb(px)
-            });
+            let img = RgbImage::from_fn(iw, ih, |_, _| image::Rgb(rng.gen()));
             let want = reference(&img, w, h);
             assert_eq!(resize_bilinear_aa(&img, w, h), want, "{iw}x{ih} -> {w}x{h}");
             let planes = resize_planar(&img, w, h);
