@@ -238,34 +238,48 @@ fn neighbours8(x: usize, y: usize, w: usize, h: usize) -> impl Iterator<Item = u
         .map(move |(xx, yy)| yy * w + xx)
 }
 
-/// Binary dilation (`grow`) or erosion with a (2r+1)² square, separably via running counts.
-/// Outside the image counts as background for dilation and as foreground for erosion, so a
-/// closing does not eat into shapes cut by the image edge.
+/// Binary dilation (`grow`) or erosion with a (2r+1)² square, separably: each output pixel is
+/// the OR (dilation) or AND (erosion) of the window's pixels that lie inside the image. So outside
+/// the image counts as background for dilation and as foreground for erosion, and a closing does
+/// not eat into shapes cut by the image edge. The mask holds 0 and 1 only. Both passes fold whole
+/// shifted rows, which the compiler vectorises (the running-count form walked the columns with a
+/// row's stride and took two thirds of the detector's time).
 fn morph(mask: &[u8], w: usize, h: usize, r: usize, grow: bool) -> Vec<u8> {
-    let pass = |src: &[u8], len: usize, stride: usize, lines: usize, line_stride: usize| {
-        let mut out = vec![0u8; src.len()];
-        let mut prefix = vec![0u32; len + 1];
-        for l in 0..lines {
-            let base = l * line_stride;
-            for k in 0..len {
-                prefix[k + 1] = prefix[k] + src[base + k * stride] as u32;
+    let op = |o: &mut u8, s: u8| {
+        if grow {
+            *o |= s
+        } else {
+            *o &= s
+        }
+    };
+    if w == 0 || h == 0 {
+        return mask.to_vec();
+    }
+    // Horizontal: within each row, fold in the row shifted left and right by 1..=r.
+    let mut horiz = mask.to_vec();
+    for (out, src) in horiz.chunks_exact_mut(w).zip(mask.chunks_exact(w)) {
+        for d in 1..=r.min(w.saturating_sub(1)) {
+            for (o, &s) in out[..w - d].iter_mut().zip(&src[d..]) {
+                op(o, s);
             }
-            for k in 0..len {
-                let lo = k.saturating_sub(r);
-                let hi = (k + r).min(len - 1);
-                let count = prefix[hi + 1] - prefix[lo];
-                let on = if grow {
-                    count > 0
-                } else {
-                    count as usize == hi + 1 - lo
-                };
-                out[base + k * stride] = on as u8;
+            for (o, &s) in out[d..].iter_mut().zip(&src[..w - d]) {
+                op(o, s);
             }
         }
-        out
-    };
-    let horiz = pass(mask, w, 1, h, w);
-    pass(&horiz, h, w, w, 1)
+    }
+    // Vertical: each row folds in the rows up to r above and below it.
+    let mut out = horiz.clone();
+    for y in 0..h {
+        let row = &mut out[y * w..(y + 1) * w];
+        for yy in y.saturating_sub(r)..=(y + r).min(h - 1) {
+            if yy != y {
+                for (o, &s) in row.iter_mut().zip(&horiz[yy * w..(yy + 1) * w]) {
+                    op(o, s);
+                }
+            }
+        }
+    }
+    out
 }
 
 /// One candidate's fitted ellipse and its quality figures.
@@ -815,6 +829,61 @@ mod tests {
         let back: TraditionalParams =
             serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
         assert_eq!(back, p);
+    }
+
+    /// The definition, written plainly: the OR or AND over the window's in-image pixels.
+    fn morph_by_definition(mask: &[u8], w: usize, h: usize, r: usize, grow: bool) -> Vec<u8> {
+        let mut out = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut window = (y.saturating_sub(r)..=(y + r).min(h - 1)).flat_map(|yy| {
+                    (x.saturating_sub(r)..=(x + r).min(w - 1)).map(move |xx| mask[yy * w + xx])
+                });
+                let on = if grow {
+                    window.any(|m| m == 1)
+                } else {
+                    window.all(|m| m == 1)
+                };
+                out[y * w + x] = on as u8;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn morph_is_the_windowed_or_and_and_with_the_image_edge_clipped() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let sizes = [
+            (1, 1),
+            (1, 7),
+            (7, 1),
+            (2, 5),
+            (3, 3),
+            (9, 4),
+            (31, 17),
+            (64, 48),
+        ];
+        for &(w, h) in &sizes {
+            for density in [0.1, 0.5, 0.9] {
+                let mask: Vec<u8> = (0..w * h).map(|_| rng.gen_bool(density) as u8).collect();
+                for r in 0..=4 {
+                    for grow in [true, false] {
+                        assert_eq!(
+                            morph(&mask, w, h, r, grow),
+                            morph_by_definition(&mask, w, h, r, grow),
+                            "{w}x{h}, density {density}, r {r}, grow {grow}"
+                        );
+                    }
+                }
+            }
+        }
+        // Erosion keeps a shape that touches the edge; dilation does not wrap across rows.
+        let (w, h) = (6, 3);
+        let mut mask = vec![0u8; w * h];
+        mask[w - 1] = 1; // top-right corner
+        let grown = morph(&mask, w, h, 1, true);
+        assert_eq!(grown[w], 0, "the next row's first pixel is not a neighbour");
+        assert_eq!(morph(&vec![1u8; w * h], w, h, 2, false), vec![1u8; w * h]);
     }
 
     #[test]
