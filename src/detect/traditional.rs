@@ -185,23 +185,20 @@ impl TraditionalDetector {
         let raw = img.as_raw();
         let mut mask = vec![0u8; w * h];
         let mut sat = vec![false; w * h];
-        for (i, px) in raw.chunks_exact(3).enumerate() {
+        // Without branches, so the loop vectorises: the pixels' colours decide both flags.
+        let (green_min, margin, sat_min) = (p.green_min, p.green_margin as i16, p.saturated_min);
+        for ((m, s), px) in mask.iter_mut().zip(sat.iter_mut()).zip(raw.chunks_exact(3)) {
             let (r, g, b) = (px[0], px[1], px[2]);
-            if g >= p.green_min && g as i16 - r.max(b) as i16 >= p.green_margin as i16 {
-                mask[i] = 1;
-            } else if r.min(g).min(b) >= p.saturated_min {
-                sat[i] = true;
-            }
+            let green = (g >= green_min) & (g as i16 - r.max(b) as i16 >= margin);
+            *m = green as u8;
+            *s = !green & (r.min(g).min(b) >= sat_min);
         }
         // Saturated cores count when their saturated region reaches green (8-neighbours), up to
         // `saturated_reach_px` steps away: a breadth-first flood with a depth limit.
         let mut frontier: Vec<usize> = Vec::new();
-        for y in 0..h {
-            for x in 0..w {
-                let i = y * w + x;
-                if sat[i] && neighbours8(x, y, w, h).any(|j| mask[j] == 1) {
-                    frontier.push(i);
-                }
+        for (i, _) in sat.iter().enumerate().filter(|&(_, &s)| s) {
+            if neighbours8(i % w, i / w, w, h).any(|j| mask[j] == 1) {
+                frontier.push(i);
             }
         }
         for _ in 0..p.saturated_reach_px {
