@@ -239,8 +239,7 @@ fn neighbours8(x: usize, y: usize, w: usize, h: usize) -> impl Iterator<Item = u
 /// the OR (dilation) or AND (erosion) of the window's pixels that lie inside the image. So outside
 /// the image counts as background for dilation and as foreground for erosion, and a closing does
 /// not eat into shapes cut by the image edge. The mask holds 0 and 1 only. Both passes fold whole
-/// shifted rows, which the compiler vectorises (the running-count form walked the columns with a
-/// row's stride and took two thirds of the detector's time).
+/// shifted rows, which the compiler vectorises.
 fn morph(mask: &[u8], w: usize, h: usize, r: usize, grow: bool) -> Vec<u8> {
     let op = |o: &mut u8, s: u8| {
         if grow {
@@ -255,7 +254,7 @@ fn morph(mask: &[u8], w: usize, h: usize, r: usize, grow: bool) -> Vec<u8> {
     // Horizontal: within each row, fold in the row shifted left and right by 1..=r.
     let mut horiz = mask.to_vec();
     for (out, src) in horiz.chunks_exact_mut(w).zip(mask.chunks_exact(w)) {
-        for d in 1..=r.min(w.saturating_sub(1)) {
+        for d in 1..=r.min(w - 1) {
             for (o, &s) in out[..w - d].iter_mut().zip(&src[d..]) {
                 op(o, s);
             }
