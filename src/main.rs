@@ -892,7 +892,7 @@ fn detect(a: DetectArgs) -> ExitCode {
             // CNN, a look where its assist proposes when the windows found nothing).
             let rois = sliding_windows(w, h, cp.roi_px, cp.window_overlap_px);
             match Controller::new(cp, ZoomTable::paper(), w, h) {
-                Ok(c) => runner::detect_with_second_look(detector.as_mut(), &img, &rois, &c)
+                Ok(c) => runner::detect_with_second_look(detector.as_mut(), &img, &rois, &c, None)
                     .map(|(d, _, _)| d),
                 Err(e) => return fail(EXIT_FAILURE, e),
             }

@@ -62,6 +62,15 @@ pub struct ControllerParams {
     /// After a loss, steer towards where the marker's last motion carries it for this long
     /// (0: stop at once, as the paper does); the zoom still steps out meanwhile.
     pub search_follow_s: f64,
+    /// While searching, take only a detection the LED pixels confirm (the CNN's refinement or its
+    /// assist took); the CNN's own ellipse still keeps a track once it is locked. A lock on
+    /// something ring-like (a curved edge of foliage) drives the camera away from the marker.
+    pub acquire_needs_fit: bool,
+    /// While tracking, drop a CNN answer no LED pixels confirm when its size 2a is more than this
+    /// factor off the last detection's (scaled by the zoom since): the marker's range cannot
+    /// change that much between two frames, while the network's jump to a larger ring-like shape
+    /// can. 0 turns the check off.
+    pub track_size_jump: f64,
 }
 
 impl Default for ControllerParams {
@@ -82,6 +91,8 @@ impl Default for ControllerParams {
             feedforward: true,
             velocity_smoothing_s: 0.3,
             search_follow_s: 3.0,
+            acquire_needs_fit: true,
+            track_size_jump: 1.6,
         }
     }
 }
@@ -104,6 +115,12 @@ impl ControllerParams {
             self.roi_px as f64,
             (64..=1080).contains(&self.roi_px),
             "64 to 1080 pixels",
+        )?;
+        check(
+            "track_size_jump",
+            self.track_size_jump,
+            self.track_size_jump == 0.0 || self.track_size_jump > 1.0,
+            "0 (off) or above 1",
         )?;
         check(
             "roi_min_px",
@@ -252,6 +269,8 @@ pub struct Controller {
     velocity: Option<(f64, f64)>,
     /// The last detection's diameter 2a, pixels.
     last_diameter_px: Option<f64>,
+    /// The horizontal field of view the last detection was seen at (NaN before the first).
+    last_hfov_rad: f64,
     /// Shortest time between two motion commands reaching the camera (0: every frame).
     command_period_s: f64,
     last_zoom_check: f64,
@@ -277,6 +296,7 @@ impl Controller {
             last_seen: None,
             velocity: None,
             last_diameter_px: None,
+            last_hfov_rad: f64::NAN,
             command_period_s: 0.0,
             last_zoom_check: f64::NEG_INFINITY,
             zoom_state: 0,
@@ -325,6 +345,29 @@ impl Controller {
         let (az, el) = direction_to_az_el(dir);
         let el = (el + w_el * dt).clamp(-1.5, 1.5);
         Some(az_el_to_direction(az + w_az * dt, el))
+    }
+
+    /// While tracking, the diameter 2a the marker should show at `pose`: the last detection's,
+    /// scaled by the zoom since (the range changes little between frames).
+    pub fn expected_diameter(&self, pose: &PtzPose) -> Option<f64> {
+        if self.mode != Mode::Track {
+            return None;
+        }
+        let now = self.view(pose).hfov;
+        let scale = (0.5 * self.last_hfov_rad).tan() / (0.5 * now).tan();
+        self.last_diameter_px
+            .map(|d| d * scale)
+            .filter(|d| d.is_finite() && *d > 0.0)
+    }
+
+    /// Whether a detection of diameter `d` that no LED pixels confirm is kept while tracking
+    /// (see [`ControllerParams::track_size_jump`]).
+    pub fn size_plausible(&self, d: f64, pose: &PtzPose) -> bool {
+        let k = self.params.track_size_jump;
+        match self.expected_diameter(pose) {
+            Some(e) if k > 0.0 => d <= k * e && d * k >= e,
+            _ => true,
+        }
     }
 
     /// Where to run the detector on a frame exposed at `t` at `pose`: one ROI around where the
@@ -476,6 +519,7 @@ impl Controller {
                 let e = det.ellipse;
                 let dir = view.pixel_ray(e.u, e.v);
                 self.last_diameter_px = Some(e.diameter());
+                self.last_hfov_rad = view.hfov;
                 self.track_velocity(dir, t);
                 self.last_seen = Some((dir, t));
                 if self.mode == Mode::Search {

@@ -666,6 +666,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
                         &frame.image,
                         &rois,
                         &controller,
+                        Some(&pose),
                     )
                     .map(|(d, _, _)| d);
                     health.beat("detect");

@@ -214,21 +214,33 @@ pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) ->
 /// they found nothing, the detector's [`Detector::propose`] over the whole frame names where to
 /// look, and the detector itself must find the marker in that ROI ([`Controller::look_at`]): a
 /// flat ring at zoom 0 is ~1 px thick in a window's network input, and a few times that in its own.
+/// An answer of [`Stage::Cnn`] (no LED pixels confirm it) does not count while searching with
+/// `acquire_needs_fit`, nor while tracking at `pose` when its size is off the track's
+/// ([`Controller::size_plausible`]).
 pub fn detect_with_second_look(
     det: &mut dyn Detector,
     image: &RgbImage,
     rois: &[Roi],
     controller: &Controller,
+    pose: Option<&PtzPose>,
 ) -> Option<Found> {
-    let Some(first) = detect_in_rois_unrefined(det, image, rois) else {
-        if rois.len() < 2 {
+    let searching = rois.len() >= 2;
+    let confirmed = searching && controller.params().acquire_needs_fit;
+    // Tracking: an answer no LED pixels confirm must have about the size the track expects.
+    let keep = |d: &Detection, stage: Option<Stage>| {
+        stage != Some(Stage::Cnn)
+            || !(confirmed
+                || pose.is_some_and(|p| !controller.size_plausible(d.ellipse.diameter(), p)))
+    };
+    let Some(first) = best_in_rois(det, image, rois, &keep) else {
+        if !searching {
             return None;
         }
         let roi = controller.look_at(&det.propose(image)?)?;
-        return detect_in_rois_unrefined(det, image, &[roi]);
+        return best_in_rois(det, image, &[roi], &keep);
     };
     match controller.second_look(&first.0, rois) {
-        Some(roi) => detect_in_rois_unrefined(det, image, &[roi]).or(Some(first)),
+        Some(roi) => best_in_rois(det, image, &[roi], &keep).or(Some(first)),
         None => Some(first),
     }
 }
@@ -242,6 +254,17 @@ pub fn detect_in_rois_unrefined(
     image: &RgbImage,
     rois: &[Roi],
 ) -> Option<Found> {
+    best_in_rois(det, image, rois, &|_, _| true)
+}
+
+/// The best-scoring answer over `rois` that `keep` accepts (given in frame pixels, with its
+/// stage).
+fn best_in_rois(
+    det: &mut dyn Detector,
+    image: &RgbImage,
+    rois: &[Roi],
+    keep: &dyn Fn(&Detection, Option<Stage>) -> bool,
+) -> Option<Found> {
     let mut best: Option<Found> = None;
     let to_frame = |d: Detection, roi: &Roi| Detection {
         ellipse: d.ellipse.translated(roi.x as f64, roi.y as f64),
@@ -250,9 +273,13 @@ pub fn detect_in_rois_unrefined(
     for roi in rois {
         let crop = roi.crop(image);
         if let Some(d) = det.detect(&crop) {
+            let stage = det.stage();
             let d = to_frame(d, roi);
+            if !keep(&d, stage) {
+                continue;
+            }
             if best.is_none_or(|(b, _, _)| d.score > b.score) {
-                best = Some((d, det.unrefined().map(|r| to_frame(r, roi)), det.stage()));
+                best = Some((d, det.unrefined().map(|r| to_frame(r, roi)), stage));
             }
         }
     }
@@ -467,7 +494,8 @@ pub fn run(
             continue;
         };
         let rois = controller.plan(t_exp, &pose);
-        let found = detect_with_second_look(detector.as_mut(), &image, &rois, &controller);
+        let found =
+            detect_with_second_look(detector.as_mut(), &image, &rois, &controller, Some(&pose));
         let detection = found.map(|(d, _, _)| d);
         let unrefined = found.and_then(|(_, r, _)| r);
         rec.stage = found.and_then(|(_, _, s)| s);
@@ -604,7 +632,8 @@ mod tests {
             max_side: 300,
             proposal: Some((1003.0, 498.0)),
         };
-        let (found, _, _) = detect_with_second_look(&mut d, &img, &windows, &c).expect("found");
+        let (found, _, _) =
+            detect_with_second_look(&mut d, &img, &windows, &c, None).expect("found");
         assert!(
             (found.ellipse.u - 1000.0).abs() < 0.5 && (found.ellipse.v - 500.0).abs() < 0.5,
             "{:?}",
@@ -612,12 +641,12 @@ mod tests {
         );
         // No proposal, or a detector that sees nothing where it points: nothing.
         d.proposal = None;
-        assert!(detect_with_second_look(&mut d, &img, &windows, &c).is_none());
+        assert!(detect_with_second_look(&mut d, &img, &windows, &c, None).is_none());
         let mut blind = Narrow {
             max_side: 0,
             proposal: Some((1000.0, 500.0)),
         };
-        assert!(detect_with_second_look(&mut blind, &img, &windows, &c).is_none());
+        assert!(detect_with_second_look(&mut blind, &img, &windows, &c, None).is_none());
         // Tracking (one ROI) asks for no proposal.
         let mut d = Narrow {
             max_side: 300,
@@ -629,6 +658,121 @@ mod tests {
             w: 448,
             h: 448,
         }];
-        assert!(detect_with_second_look(&mut d, &img, &track, &c).is_none());
+        assert!(detect_with_second_look(&mut d, &img, &track, &c, None).is_none());
+    }
+
+    /// Answers every ROI with a ring of semi-major axis `a` at the image's white pixel, from
+    /// `stage`.
+    struct Staged {
+        a: f64,
+        stage: Stage,
+    }
+
+    impl Detector for Staged {
+        fn name(&self) -> &'static str {
+            "staged"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
+            let mut d = at(x as f64, y as f64);
+            d.ellipse.a = self.a;
+            Some(d)
+        }
+        fn stage(&self) -> Option<Stage> {
+            Some(self.stage)
+        }
+    }
+
+    fn pose_at_zoom(zoom_pos: f64) -> PtzPose {
+        PtzPose {
+            pan_rad: 0.0,
+            tilt_rad: 0.3,
+            zoom_state: zoom_pos.round() as u8,
+            zoom_pos,
+        }
+    }
+
+    #[test]
+    fn a_search_locks_only_on_what_the_led_pixels_confirm() {
+        let img = frame();
+        let pose = pose_at_zoom(0.0);
+        for needs_fit in [true, false] {
+            let p = ControllerParams {
+                acquire_needs_fit: needs_fit,
+                ..ControllerParams::default()
+            };
+            let c = Controller::new(p, ZoomTable::paper(), 1920, 1080).unwrap();
+            let windows = c.plan(0.0, &pose);
+            assert!(windows.len() > 1, "searching");
+            let mut cnn = Staged {
+                a: 16.0,
+                stage: Stage::Cnn,
+            };
+            let found = detect_with_second_look(&mut cnn, &img, &windows, &c, Some(&pose));
+            assert_eq!(
+                found.is_some(),
+                !needs_fit,
+                "CNN alone, acquire_needs_fit {needs_fit}"
+            );
+            for stage in [Stage::Refined, Stage::Assisted] {
+                let mut d = Staged { a: 16.0, stage };
+                let found = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
+                assert!(found.is_some_and(|f| f.2 == Some(stage)), "{stage:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_track_drops_a_cnn_answer_whose_size_jumps() {
+        let img = frame();
+        let mut c =
+            Controller::new(ControllerParams::default(), ZoomTable::paper(), 1920, 1080).unwrap();
+        let k = c.params().track_size_jump;
+        let pose0 = pose_at_zoom(0.0);
+        let mut last = at(1000.0, 500.0);
+        last.ellipse.a = 20.0;
+        c.update(0.0, Some(&last), &pose0, 0.08);
+        let track = c.plan(0.08, &pose0);
+        assert_eq!(track.len(), 1, "tracking");
+        let kept = |c: &Controller, a: f64, stage: Stage, pose: &PtzPose| {
+            let mut d = Staged { a, stage };
+            detect_with_second_look(&mut d, &img, &track, c, Some(pose)).is_some()
+        };
+        // Same zoom: within the factor k of a = 20 px, kept; 5 % outside it, dropped.
+        for (a, want) in [
+            (20.0 * k * 0.95, true),
+            (20.0 / k / 0.95, true),
+            (20.0 * k * 1.05, false),
+            (20.0 / k * 0.95, false),
+        ] {
+            assert_eq!(kept(&c, a, Stage::Cnn, &pose0), want, "a {a}");
+            // A fit on the LED pixels is never dropped for its size.
+            assert!(kept(&c, a, Stage::Refined, &pose0), "refined a {a}");
+        }
+        // One zoom state in: the expected size scales by the fields of view.
+        let pose1 = pose_at_zoom(1.0);
+        let z = ZoomTable::paper();
+        let scale = (0.5 * z.hfov_at(0.0)).tan() / (0.5 * z.hfov_at(1.0)).tan();
+        assert!(
+            scale > 1.1,
+            "the zoom table's first step magnifies ({scale})"
+        );
+        let e = c.expected_diameter(&pose1).expect("tracking");
+        assert!((e - 40.0 * scale).abs() < 1e-9, "expected {e}");
+        assert!(kept(&c, 20.0 * scale * k * 0.95, Stage::Cnn, &pose1));
+        assert!(!kept(&c, 20.0 * scale * k * 1.05, Stage::Cnn, &pose1));
+        // Off: any size.
+        let mut off = Controller::new(
+            ControllerParams {
+                track_size_jump: 0.0,
+                ..ControllerParams::default()
+            },
+            ZoomTable::paper(),
+            1920,
+            1080,
+        )
+        .unwrap();
+        off.update(0.0, Some(&last), &pose0, 0.08);
+        assert!(kept(&off, 20.0 * k * 3.0, Stage::Cnn, &pose0));
     }
 }
