@@ -886,29 +886,29 @@ fn detect(a: DetectArgs) -> ExitCode {
         let (w, h) = img.dimensions();
         let det = if w <= cp.roi_px && h <= cp.roi_px {
             let whole = [ptzloc::types::Roi { x: 0, y: 0, w, h }];
-            runner::detect_in_rois(detector.as_mut(), &img, &whole)
+            runner::detect_in_rois_unrefined(detector.as_mut(), &img, &whole)
         } else {
             // As the appliance searches a frame: the windows, then a second look (or, with the
             // CNN, a look where its assist proposes when the windows found nothing).
             let rois = sliding_windows(w, h, cp.roi_px, cp.window_overlap_px);
             match Controller::new(cp, ZoomTable::paper(), w, h) {
-                Ok(c) => runner::detect_with_second_look(detector.as_mut(), &img, &rois, &c, None)
-                    .map(|(d, _, _)| d),
+                Ok(c) => runner::detect_with_second_look(detector.as_mut(), &img, &rois, &c, None),
                 Err(e) => return fail(EXIT_FAILURE, e),
             }
         };
-        let line = match (det, a.json) {
-            (Some(d), true) => serde_json::json!({
+        let line = match (det.map(|(d, _, s)| (d, s)), a.json) {
+            (Some((d, stage)), true) => serde_json::json!({
                 "file": file, "present": true, "score": d.score,
                 "u": d.ellipse.u, "v": d.ellipse.v, "a": d.ellipse.a, "b": d.ellipse.b, "phi": d.ellipse.phi,
+                "stage": stage,
             })
             .to_string(),
             (None, true) => serde_json::json!({
                 "file": file, "present": false, "score": 0.0,
-                "u": null, "v": null, "a": null, "b": null, "phi": null,
+                "u": null, "v": null, "a": null, "b": null, "phi": null, "stage": null,
             })
             .to_string(),
-            (Some(d), false) => format!(
+            (Some((d, _)), false) => format!(
                 "{file}: ring at ({:.1}, {:.1}) px, a {:.1} b {:.1} px, phi {:.3} rad, score {:.2}",
                 d.ellipse.u, d.ellipse.v, d.ellipse.a, d.ellipse.b, d.ellipse.phi, d.score
             ),

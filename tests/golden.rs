@@ -207,6 +207,11 @@ fn a_flat_far_ring_in_a_whole_frame_is_found_through_the_proposal() {
     assert!(o.status.success(), "{}", util::stderr(&o));
     let d: serde_json::Value = serde_json::from_str(util::stdout(&o).trim()).unwrap();
     assert_eq!(d["present"], true, "{d}");
+    // A whole frame is searched, and a search takes only what the LED pixels confirm.
+    assert!(
+        matches!(d["stage"].as_str(), Some("refined" | "assisted")),
+        "stage: {d}"
+    );
     let (du, dv, da) = (f(&d, "u"), f(&d, "v"), f(&d, "a"));
     let dc = ((du - u).powi(2) + (dv - v).powi(2)).sqrt();
     assert!(

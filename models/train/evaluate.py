@@ -80,7 +80,8 @@ def evaluate(data_dir: Path, onnx_files: list[Path], repeat: int = 200, limit: i
 
 def evaluate_ptzloc(data_dir: Path, onnx_files: list[Path], ptzloc: Path, limit: int | None = None) -> dict:
     """Runs ``ptzloc detect --detector cnn --json`` as shipped (refinement and assist), with
-    ``--no-assist`` and with ``--no-refine`` (the CNN alone), and scores each."""
+    ``--no-assist`` and with ``--no-refine`` (the CNN alone), and scores each; "confirmed" scores
+    the shipped run counting only the ellipses the LED pixels confirmed (its ``stage``)."""
     rows = [json.loads(line) for line in (data_dir / "labels.jsonl").read_text().splitlines() if line.strip()]
     rows = rows[:limit] if limit else rows
     files = [str(data_dir / r["file"]) for r in rows]
@@ -110,6 +111,16 @@ def evaluate_ptzloc(data_dir: Path, onnx_files: list[Path], ptzloc: Path, limit:
             m = metrics(pred, target)
             m["presence_rate"] = m.pop("true_positive_rate")
             report[key] = m | {"images": len(out)}
+            if not flags:
+                # What a search may lock on: only an ellipse the LED pixels confirm (refined or
+                # assisted), as `[controller] acquire_needs_fit` asks.
+                # Only the presence changes; the ellipses (and so the medians) are the shipped run's.
+                ok = torch.tensor([o["present"] and o.get("stage") in ("refined", "assisted") for o in out])
+                conf = pred.clone()
+                conf[~ok, 0] = -1.0
+                m = metrics(conf, target)
+                m["presence_rate"] = m.pop("true_positive_rate")
+                report[f"{path.name} (confirmed)"] = m | {"images": len(out)}
     return report
 
 

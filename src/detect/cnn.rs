@@ -497,6 +497,10 @@ impl Detector for CnnDetector {
         self.last_stage
     }
 
+    fn confirms(&self) -> bool {
+        self.params.refine
+    }
+
     /// The assist's traditional detector over the whole frame (LED colour swapped into green):
     /// only a place to look; the network must still find the ring there.
     fn propose(&mut self, frame: &RgbImage) -> Option<Detection> {

@@ -36,6 +36,11 @@ pub trait Detector: Send {
     fn stage(&self) -> Option<Stage> {
         None
     }
+    /// Whether this detector checks its answers on the LED pixels (the CNN with its refinement
+    /// on): only then can a search insist on a confirmed answer (`acquire_needs_fit`).
+    fn confirms(&self) -> bool {
+        false
+    }
     /// A candidate from a cheaper detector run over the whole `frame`, for a second look where
     /// the search's windows found nothing (the CNN's assist proposes; the others have none).
     fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {

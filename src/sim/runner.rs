@@ -215,8 +215,8 @@ pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) ->
 /// look, and the detector itself must find the marker in that ROI ([`Controller::look_at`]): a
 /// flat ring at zoom 0 is ~1 px thick in a window's network input, and a few times that in its own.
 /// An answer of [`Stage::Cnn`] (no LED pixels confirm it) does not count while searching with
-/// `acquire_needs_fit`, nor while tracking at `pose` when its size is off the track's
-/// ([`Controller::size_plausible`]).
+/// `acquire_needs_fit` and a detector that [`confirms`](Detector::confirms), nor while tracking at
+/// `pose` when its size is off the track's ([`Controller::size_plausible`]).
 pub fn detect_with_second_look(
     det: &mut dyn Detector,
     image: &RgbImage,
@@ -224,8 +224,10 @@ pub fn detect_with_second_look(
     controller: &Controller,
     pose: Option<&PtzPose>,
 ) -> Option<Found> {
+    // Several ROIs: the search's windows (also while tracking, when the marker's predicted
+    // direction falls outside the frame).
     let searching = rois.len() >= 2;
-    let confirmed = searching && controller.params().acquire_needs_fit;
+    let confirmed = searching && controller.params().acquire_needs_fit && det.confirms();
     // Tracking: an answer no LED pixels confirm must have about the size the track expects.
     let keep = |d: &Detection, stage: Option<Stage>| {
         stage != Some(Stage::Cnn)
@@ -662,10 +664,11 @@ mod tests {
     }
 
     /// Answers every ROI with a ring of semi-major axis `a` at the image's white pixel, from
-    /// `stage`.
+    /// `stage`; `confirming` as [`Detector::confirms`].
     struct Staged {
         a: f64,
         stage: Stage,
+        confirming: bool,
     }
 
     impl Detector for Staged {
@@ -680,6 +683,74 @@ mod tests {
         }
         fn stage(&self) -> Option<Stage> {
             Some(self.stage)
+        }
+        fn confirms(&self) -> bool {
+            self.confirming
+        }
+    }
+
+    /// Confirmed in the search's 448-px windows, CNN-only in smaller ROIs (`small`) or nowhere
+    /// but in them (`!in_windows`); proposes the white pixel.
+    struct Split {
+        small: Stage,
+        in_windows: bool,
+        last: Stage,
+    }
+
+    impl Detector for Split {
+        fn name(&self) -> &'static str {
+            "split"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            let window = roi.width() >= 448;
+            if window && !self.in_windows {
+                return None;
+            }
+            self.last = if window { Stage::Refined } else { self.small };
+            let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
+            Some(at(x as f64, y as f64))
+        }
+        fn stage(&self) -> Option<Stage> {
+            Some(self.last)
+        }
+        fn confirms(&self) -> bool {
+            true
+        }
+        fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {
+            Some(at(1000.0, 500.0))
+        }
+    }
+
+    #[test]
+    fn the_second_look_and_the_proposal_need_a_confirmed_answer_too() {
+        let img = frame();
+        let pose = pose_at_zoom(0.0);
+        let c =
+            Controller::new(ControllerParams::default(), ZoomTable::paper(), 1920, 1080).unwrap();
+        let windows = c.plan(0.0, &pose);
+        // The second look (a 16-px ring asks for a smaller ROI) answers CNN-only: the window's
+        // confirmed answer stands; confirmed there too, the second look's is taken.
+        for (small, want) in [
+            (Stage::Cnn, Stage::Refined),
+            (Stage::Assisted, Stage::Assisted),
+        ] {
+            let mut d = Split {
+                small,
+                in_windows: true,
+                last: Stage::Cnn,
+            };
+            let f = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
+            assert_eq!(f.and_then(|f| f.2), Some(want), "second look {small:?}");
+        }
+        // The windows see nothing; the proposal's ROI answers CNN-only: no lock.
+        for (small, found) in [(Stage::Cnn, false), (Stage::Refined, true)] {
+            let mut d = Split {
+                small,
+                in_windows: false,
+                last: Stage::Cnn,
+            };
+            let f = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
+            assert_eq!(f.is_some(), found, "proposal {small:?}");
         }
     }
 
@@ -707,6 +778,7 @@ mod tests {
             let mut cnn = Staged {
                 a: 16.0,
                 stage: Stage::Cnn,
+                confirming: true,
             };
             let found = detect_with_second_look(&mut cnn, &img, &windows, &c, Some(&pose));
             assert_eq!(
@@ -714,8 +786,19 @@ mod tests {
                 !needs_fit,
                 "CNN alone, acquire_needs_fit {needs_fit}"
             );
+            // A detector that does not check its answers (the CNN with --no-refine) still locks.
+            cnn.confirming = false;
+            let found = detect_with_second_look(&mut cnn, &img, &windows, &c, Some(&pose));
+            assert!(
+                found.is_some(),
+                "unconfirming, acquire_needs_fit {needs_fit}"
+            );
             for stage in [Stage::Refined, Stage::Assisted] {
-                let mut d = Staged { a: 16.0, stage };
+                let mut d = Staged {
+                    a: 16.0,
+                    stage,
+                    confirming: true,
+                };
                 let found = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
                 assert!(found.is_some_and(|f| f.2 == Some(stage)), "{stage:?}");
             }
@@ -735,7 +818,11 @@ mod tests {
         let track = c.plan(0.08, &pose0);
         assert_eq!(track.len(), 1, "tracking");
         let kept = |c: &Controller, a: f64, stage: Stage, pose: &PtzPose| {
-            let mut d = Staged { a, stage };
+            let mut d = Staged {
+                a,
+                stage,
+                confirming: true,
+            };
             detect_with_second_look(&mut d, &img, &track, c, Some(pose)).is_some()
         };
         // Same zoom: within the factor k of a = 20 px, kept; 5 % outside it, dropped.
