@@ -267,10 +267,8 @@ pub struct Controller {
     last_seen: Option<(Vec3, f64)>,
     /// The marker's smoothed angular velocity (azimuth, elevation rates, rad/s) while tracked.
     velocity: Option<(f64, f64)>,
-    /// The last detection's diameter 2a, pixels.
-    last_diameter_px: Option<f64>,
-    /// The horizontal field of view the last detection was seen at (NaN before the first).
-    last_hfov_rad: f64,
+    /// The last detection's diameter 2a (pixels) and the horizontal field of view it was seen at.
+    last_size: Option<(f64, f64)>,
     /// Shortest time between two motion commands reaching the camera (0: every frame).
     command_period_s: f64,
     last_zoom_check: f64,
@@ -295,8 +293,7 @@ impl Controller {
             mode: Mode::Search,
             last_seen: None,
             velocity: None,
-            last_diameter_px: None,
-            last_hfov_rad: f64::NAN,
+            last_size: None,
             command_period_s: 0.0,
             last_zoom_check: f64::NEG_INFINITY,
             zoom_state: 0,
@@ -354,9 +351,8 @@ impl Controller {
             return None;
         }
         let now = self.view(pose).hfov;
-        let scale = (0.5 * self.last_hfov_rad).tan() / (0.5 * now).tan();
-        self.last_diameter_px
-            .map(|d| d * scale)
+        self.last_size
+            .map(|(d, hfov)| d * (0.5 * hfov).tan() / (0.5 * now).tan())
             .filter(|d| d.is_finite() && *d > 0.0)
     }
 
@@ -381,7 +377,7 @@ impl Controller {
                     if u.is_finite() && v.is_finite() {
                         let u = u.clamp(0.0, self.width as f64);
                         let v = v.clamp(0.0, self.height as f64);
-                        let side = self.last_diameter_px.map_or(p.roi_px, |d| {
+                        let side = self.last_size.map_or(p.roi_px, |(d, _)| {
                             (d / p.zoom_in_fraction)
                                 .round()
                                 .clamp(p.roi_min_px as f64, p.roi_px as f64)
@@ -518,8 +514,7 @@ impl Controller {
             Some(det) => {
                 let e = det.ellipse;
                 let dir = view.pixel_ray(e.u, e.v);
-                self.last_diameter_px = Some(e.diameter());
-                self.last_hfov_rad = view.hfov;
+                self.last_size = Some((e.diameter(), view.hfov));
                 self.track_velocity(dir, t);
                 self.last_seen = Some((dir, t));
                 if self.mode == Mode::Search {

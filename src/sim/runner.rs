@@ -231,8 +231,8 @@ pub fn detect_with_second_look(
     // Tracking: an answer no LED pixels confirm must have about the size the track expects.
     let keep = |d: &Detection, stage: Option<Stage>| {
         stage != Some(Stage::Cnn)
-            || !(confirmed
-                || pose.is_some_and(|p| !controller.size_plausible(d.ellipse.diameter(), p)))
+            || (!confirmed
+                && pose.is_none_or(|p| controller.size_plausible(d.ellipse.diameter(), p)))
     };
     let Some(first) = best_in_rois(det, image, rois, &keep) else {
         if !searching {
@@ -593,6 +593,12 @@ mod tests {
         }
     }
 
+    /// The "ring" at the image's one white pixel.
+    fn white(roi: &RgbImage) -> Option<Detection> {
+        let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
+        Some(at(x as f64, y as f64))
+    }
+
     impl Detector for Narrow {
         fn name(&self) -> &'static str {
             "narrow"
@@ -601,8 +607,7 @@ mod tests {
             if roi.width() > self.max_side {
                 return None;
             }
-            let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
-            Some(at(x as f64, y as f64))
+            white(roi)
         }
         fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {
             self.proposal.map(|(u, v)| at(u, v))
@@ -676,8 +681,7 @@ mod tests {
             "staged"
         }
         fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
-            let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
-            let mut d = at(x as f64, y as f64);
+            let mut d = white(roi)?;
             d.ellipse.a = self.a;
             Some(d)
         }
@@ -707,8 +711,7 @@ mod tests {
                 return None;
             }
             self.last = if window { Stage::Refined } else { self.small };
-            let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
-            Some(at(x as f64, y as f64))
+            white(roi)
         }
         fn stage(&self) -> Option<Stage> {
             Some(self.last)
