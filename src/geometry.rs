@@ -4,6 +4,11 @@
 //! z up. Pan ψ0 is positive to the left (about +z), tilt ε0 positive upwards. In the camera's own
 //! frame the pinhole ray of pixel (u, v) is (f, −(u − w/2), −(v − h/2)), f = (w/2)/tan(HFOV/2), and
 //! the base-frame direction is R_z(ψ0)·R_y(−ε0)·ray/|ray|.
+//!
+//! Hand-written on `[f64; 3]`: two closed-form rotations and a projection, which every recorded
+//! figure was computed with to the last bit (nalgebra orders the sums differently, and the closed
+//! loop turns such rounding into another trajectory); the estimator's covariance, real linear
+//! algebra, is nalgebra's (`estimate::localiser::position_covariance`).
 
 /// A 3-vector in metres (or a unit direction).
 pub type Vec3 = [f64; 3];

@@ -75,15 +75,166 @@ pub fn fold_half_pi(phi: f64) -> f64 {
     p
 }
 
-/// A detector's answer for one image: the ellipse and a score in [0, 1].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// A detector's answer for one image: the ellipse, a score in [0, 1], and where the ellipse came
+/// from.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Detection {
     pub ellipse: Ellipse,
     pub score: f64,
     /// The detector's own 1-σ uncertainty of the size a, as a fraction of a; 0 when it states
     /// none (the range filter's rule alone then sets the measurement's weight).
-    #[serde(default)]
     pub size_sigma_rel: f64,
+    /// The detector's own 1-σ uncertainty of the centre (u and v each), pixels; 0 when it states
+    /// none (the localiser's `centre_sigma_px` then).
+    pub centre_sigma_px: f64,
+    pub provenance: Provenance,
+}
+
+impl Detection {
+    /// A fit on the LED pixels (the traditional detector's kind of answer).
+    pub fn fitted(ellipse: Ellipse, score: f64) -> Self {
+        Detection {
+            ellipse,
+            score,
+            size_sigma_rel: 0.0,
+            centre_sigma_px: 0.0,
+            provenance: Provenance::Fit,
+        }
+    }
+
+    /// The same answer moved by (du, dv) pixels (ROI → frame coordinates), the network's own
+    /// ellipse with it.
+    pub fn translated(&self, du: f64, dv: f64) -> Self {
+        let provenance = match self.provenance {
+            Provenance::Refined(n) => Provenance::Refined(n.translated(du, dv)),
+            Provenance::Assisted(n) => Provenance::Assisted(n.translated(du, dv)),
+            p => p,
+        };
+        Detection {
+            ellipse: self.ellipse.translated(du, dv),
+            provenance,
+            ..*self
+        }
+    }
+
+    /// Whether LED pixels confirm the ellipse (a fit, refined or assisted; not the network's own).
+    pub fn confirmed(&self) -> bool {
+        self.provenance != Provenance::Network
+    }
+
+    /// The network's answer before refinement: itself when it is the network's own, the kept
+    /// network ellipse when refined or assisted, none for a fit.
+    pub fn network_answer(&self) -> Option<Detection> {
+        match self.provenance {
+            Provenance::Fit => None,
+            Provenance::Network => Some(*self),
+            Provenance::Refined(n) | Provenance::Assisted(n) => Some(Detection {
+                ellipse: n.ellipse,
+                score: self.score,
+                size_sigma_rel: n.size_sigma_rel,
+                centre_sigma_px: n.centre_sigma_px,
+                provenance: Provenance::Network,
+            }),
+        }
+    }
+}
+
+/// Where a detection's ellipse came from. The detector says it with each answer, so nothing
+/// depends on asking the detector afterwards.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Provenance {
+    /// Fitted on the LED pixels (colour threshold → contours → ellipse fit).
+    Fit,
+    /// The network's ellipse, refined on the LED pixels; the network's own is kept.
+    Refined(NetworkEllipse),
+    /// The refinement did not take; the traditional fit of the ROI agreed with the network.
+    Assisted(NetworkEllipse),
+    /// The network's own ellipse: no LED pixel confirms it.
+    Network,
+}
+
+impl Provenance {
+    /// The name reports and `ptzloc detect --json` use ("stage"): `refined`, `assisted`, `cnn`,
+    /// or none for a fit.
+    pub fn stage_name(&self) -> Option<&'static str> {
+        match self {
+            Provenance::Fit => None,
+            Provenance::Refined(_) => Some("refined"),
+            Provenance::Assisted(_) => Some("assisted"),
+            Provenance::Network => Some("cnn"),
+        }
+    }
+}
+
+/// The network's own answer, kept beside a refined or assisted ellipse.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NetworkEllipse {
+    pub ellipse: Ellipse,
+    /// The size uncertainty the network's ellipse carries on its own (fraction of a).
+    pub size_sigma_rel: f64,
+    /// The centre's uncertainty it carries on its own, pixels.
+    pub centre_sigma_px: f64,
+}
+
+impl NetworkEllipse {
+    fn translated(&self, du: f64, dv: f64) -> Self {
+        NetworkEllipse {
+            ellipse: self.ellipse.translated(du, dv),
+            ..*self
+        }
+    }
+}
+
+/// The stages of the per-frame loop and the service's threads, as the watchdog and the fault
+/// injection name them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum StageId {
+    Capture,
+    Detect,
+    Control,
+    Estimate,
+    Output,
+}
+
+impl StageId {
+    pub const ALL: [StageId; 5] = [
+        StageId::Capture,
+        StageId::Detect,
+        StageId::Control,
+        StageId::Estimate,
+        StageId::Output,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            StageId::Capture => "capture",
+            StageId::Detect => "detect",
+            StageId::Control => "control",
+            StageId::Estimate => "estimate",
+            StageId::Output => "output",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<StageId> {
+        StageId::ALL.into_iter().find(|x| x.name() == s)
+    }
+
+    /// The names, comma-separated (for error messages).
+    pub fn names() -> String {
+        StageId::ALL.map(StageId::name).join(", ")
+    }
+}
+
+impl Serialize for StageId {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl std::fmt::Display for StageId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Pose of the PTZ head: pan ψ0 (positive left, about +z), tilt ε0 (positive up), zoom state.

@@ -492,13 +492,13 @@ mod closed_loop {
     /// known pose, and once the camera is back it tracks again (tolerances in the asserts).
     #[test]
     fn a_camera_that_stops_answering_mid_run() {
-        let o = SimOptions {
+        let mut o = SimOptions {
             frames: Some(200),
             ptz_protocol: Some(EmulatedProtocol::ViscaUdp),
             ptz_outage_s: Some((6.0, 9.0)),
-            ptz_timeout_s: 0.05,
             ..traditional()
         };
+        o.config.camera.timeout_s = 0.05;
         let (report, run) = run(&o);
         assert!(report.ptz.worker.errors > 0, "the outage was seen");
         let apf = 5;

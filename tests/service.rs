@@ -534,6 +534,136 @@ fn a_recording_replays_through_the_service() {
         median < 1e-3 && worst < 2e-2,
         "azimuth differences: median {median}, worst {worst}"
     );
+
+    // The simulator's replay path on the same folder and configuration gives the service's
+    // estimates, frame by frame, to 1e-9 (m, rad; covariances in m²). Only the times differ: the
+    // service re-times a replay onto its own clock.
+    let dir3 = tmp("sim-replay");
+    let out = Command::new(BIN)
+        .args(["sim", "-q", "--json", "--replay"])
+        .arg(&rec)
+        .arg("--config")
+        .arg(&cfg2)
+        .arg("--out")
+        .arg(&dir3)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let simulated: Vec<serde_json::Value> = std::fs::read_to_string(dir3.join("estimates.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(
+        simulated.len(),
+        replayed.len(),
+        "one estimate per replayed one"
+    );
+    let mut worst = 0.0f64;
+    for (a, b) in replayed.iter().zip(&simulated) {
+        assert_eq!(a["frame_index"], b["frame_index"]);
+        assert_eq!(a["lock"], b["lock"]);
+        assert_eq!(a["reset_counter"], b["reset_counter"]);
+        let mut nums = vec![];
+        for k in [
+            "x_m",
+            "y_m",
+            "z_m",
+            "rho_m",
+            "rho_var_m2",
+            "azimuth_rad",
+            "elevation_rad",
+        ] {
+            nums.push((
+                k.to_string(),
+                a[k].as_f64().unwrap(),
+                b[k].as_f64().unwrap(),
+            ));
+        }
+        for i in 0..3 {
+            for j in 0..3 {
+                let c = |v: &serde_json::Value| v["covariance_m2"][i][j].as_f64().unwrap();
+                nums.push((format!("cov[{i}][{j}]"), c(a), c(b)));
+            }
+        }
+        for (k, x, y) in nums {
+            worst = worst.max((x - y).abs());
+            assert!(
+                (x - y).abs() <= 1e-9,
+                "frame {}: {k} {x} (run) vs {y} (sim --replay)",
+                a["frame_index"]
+            );
+        }
+    }
+    println!(
+        "replay: {} estimates, run vs sim --replay worst difference {worst:.1e}",
+        replayed.len()
+    );
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&dir2);
+    let _ = std::fs::remove_dir_all(&dir3);
+}
+
+/// The object after "pipeline ready in … s: " in a service's stderr.
+fn logged_pipeline(stderr: &str) -> Option<serde_json::Value> {
+    let line = stderr.lines().find(|l| l.contains("pipeline ready in"))?;
+    serde_json::from_str(line.split_once(" s: ")?.1).ok()
+}
+
+/// `ptzloc sim --config board/sim.toml` builds the pipeline `ptzloc run --config board/sim.toml`
+/// builds: the same detector, filter, particles, marker, zoom table and ROI, read off what each
+/// prints (the service's log line, the simulator's report). Only the status port and the state
+/// folder are moved, so that the test can run beside anything.
+#[test]
+fn sim_and_run_build_the_same_pipeline_from_one_file() {
+    let dir = tmp("same-pipeline");
+    let board = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/board/sim.toml"))
+        .unwrap()
+        .replace("127.0.0.1:8080", "127.0.0.1:0")
+        .replace("/tmp/ptzloc-sim", dir.to_str().unwrap());
+    // A marker and zoom table other than the defaults, so that "the same" cannot be two defaults.
+    let text =
+        format!("{board}\n[marker]\ndiameter_m = 0.25\n[zoom]\nhfov_deg = [50.0, 30.0, 10.0]\n");
+    let cfg = dir.join("sim.toml");
+    std::fs::write(&cfg, text).unwrap();
+
+    let sim = Command::new(BIN)
+        .args(["sim", "--frames", "3", "--json", "-q", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(
+        sim.status.success(),
+        "{}",
+        String::from_utf8_lossy(&sim.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&sim.stdout).unwrap();
+    let from_sim = report["pipeline"].clone();
+
+    let _one = serial();
+    let mut svc = Service::start(&dir, &cfg, 0);
+    let t0 = Instant::now();
+    let from_run = loop {
+        if let Some(v) = logged_pipeline(&svc.stderr()) {
+            break v;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "no pipeline line\n{}",
+            svc.stderr()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    svc.terminate();
+    assert_eq!(from_sim, from_run, "sim and run differ");
+    assert_eq!(
+        from_run["detector"], "traditional",
+        "board/sim.toml's [detect]"
+    );
+    assert_eq!(from_run["marker_diameter_m"], 0.25);
+    assert_eq!(from_run["hfov_deg"].as_array().map(|a| a.len()), Some(3));
 }

@@ -157,4 +157,17 @@ fn csv_trajectory_runs_and_json_has_the_documented_keys() {
         .lines()
         .count();
     assert_eq!(csv_lines, 26, "header + one row per delivered frame");
+    // estimates.jsonl carries the service's record, the trajectory log's schema.
+    let text = std::fs::read_to_string(out.join("estimates.jsonl")).unwrap();
+    let recs: Vec<ptzloc::output::Record> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    assert!(recs.len() >= 20, "{} estimates of 25 frames", recs.len());
+    for r in &recs {
+        assert_eq!(r.base_frame, ptzloc::output::CAMERA_BASE);
+        assert!(r.lock == "locked" || r.lock == "searching", "{}", r.lock);
+        let d = ((r.x_m.powi(2) + r.y_m.powi(2) + r.z_m.powi(2)).sqrt() - r.rho_m).abs();
+        assert!(d < 1e-6 * r.rho_m, "position is rho along the ray: {d}");
+    }
 }

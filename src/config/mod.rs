@@ -4,14 +4,15 @@
 //! the line and column, the key, the value and what is allowed; the command line exits 78
 //! (EX_CONFIG) on them.
 //!
-//! One schema serves `ptzloc run` (every section) and `ptzloc sim --config` (which reads the
-//! detector, controller, marker, zoom and filter sections). Every key is optional; absent keys
+//! One schema serves `ptzloc run` and `ptzloc sim --config`: the simulator builds the same
+//! pipeline from it (detector, controller, marker, zoom table, filter, camera link) and says which
+//! sections it does not use. Every key is optional; absent keys
 //! keep the defaults printed by `ptzloc run --print-default-config` (`DEFAULT_CONFIG`).
 
 pub mod raw;
 
 use crate::control::ControllerParams;
-use crate::detect::cnn::{CnnParams, LedColour};
+use crate::detect::cnn::LedColour;
 use crate::detect::traditional::TraditionalParams;
 use crate::estimate::localiser::RangeFilter;
 use crate::ptz::ZoomTable;
@@ -55,21 +56,7 @@ pub enum ConfigError {
     NotFound,
 }
 
-/// Which detector drives the loop.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DetectorKind {
-    Traditional,
-    Cnn,
-}
-
-/// The detector sections.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct DetectConfig {
-    pub detector: DetectorKind,
-    pub traditional: TraditionalParams,
-    pub cnn: CnnParams,
-}
+pub use crate::detect::{DetectConfig, DetectorKind};
 
 /// Faults the simulated source injects (fault runs); times are seconds since the service started.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -81,7 +68,7 @@ pub struct SimFaults {
     /// These frames (by index) arrive corrupt.
     pub corrupt_frames: Vec<u64>,
     /// A stage stuck inside one iteration: (stage, start, duration). Tests the watchdog.
-    pub hang: Option<(String, f64, f64)>,
+    pub hang: Option<(crate::types::StageId, f64, f64)>,
 }
 
 /// Where frames come from.
@@ -267,13 +254,29 @@ pub struct Config {
     pub service: ServiceConfig,
 }
 
-/// What `ptzloc sim --config` reads (the same file, its pipeline sections).
-pub type PipelineConfig = Config;
-
 impl Default for Config {
     fn default() -> Self {
         parse(DEFAULT_CONFIG, Path::new("default.toml")).expect("the default configuration parses")
     }
+}
+
+/// The resolved configuration as TOML text (`ptzloc check-config`): TOML has no null, so unset
+/// options are left out.
+pub fn to_toml_text(cfg: &Config) -> Result<String, toml::ser::Error> {
+    fn strip(v: serde_json::Value) -> serde_json::Value {
+        use serde_json::Value;
+        match v {
+            Value::Object(m) => Value::Object(
+                m.into_iter()
+                    .filter(|(_, v)| !v.is_null())
+                    .map(|(k, v)| (k, strip(v)))
+                    .collect(),
+            ),
+            Value::Array(a) => Value::Array(a.into_iter().map(strip).collect()),
+            other => other,
+        }
+    }
+    toml::to_string(&strip(serde_json::to_value(cfg).unwrap_or_default()))
 }
 
 /// 1-based line and column of a byte offset.
@@ -488,6 +491,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("[output.udp] target = nowhere"), "{e}");
+    }
+
+    /// A recording made on the simulator replays with the file it was made with: a replay drives
+    /// no camera, so `url = "sim"` is no error there; a live capture device still needs a camera.
+    #[test]
+    fn a_replay_accepts_the_simulators_camera_and_a_capture_device_does_not() {
+        for url in ["sim", "emulated:panasonic"] {
+            let text =
+                format!("[source]\nkind = \"files\"\npath = \"rec\"\n[camera]\nurl = \"{url}\"\n");
+            let c = parse(&text, Path::new("r.toml")).expect("a replay needs no camera");
+            assert_eq!(c.camera.url, url);
+            let live = text.replace("kind = \"files\"\npath = \"rec\"", "kind = \"v4l2\"");
+            let e = parse(&live, Path::new("r.toml")).unwrap_err().to_string();
+            assert!(
+                e.contains("[camera] url") && e.contains("kind = \"sim\""),
+                "{e}"
+            );
+        }
     }
 
     #[test]

@@ -1,8 +1,10 @@
+// Size: one raw struct and one validate() per configuration section, every key with its range: one schema, kept in one place.
 //! The first stage: the file's sections as written. Unknown keys are refused by serde; values are
 //! not yet checked (that is [`RawConfig::validate`]).
 
 use super::*;
 use crate::detect::cnn::CnnParams;
+use crate::types::StageId;
 use serde::Deserialize;
 
 #[derive(Debug, Default, Deserialize)]
@@ -338,17 +340,10 @@ impl RawFaults {
         };
         let hang = match (self.hang_stage, window("hang_s", self.hang_s)?) {
             (None, None) => None,
-            (Some(stage), Some((a, d))) => {
-                if !crate::service::STAGES.contains(&stage.as_str()) {
-                    return Err(Invalid::new(
-                        s,
-                        "hang_stage",
-                        &stage,
-                        crate::service::STAGES.join(", "),
-                    ));
-                }
-                Some((stage, a, d))
-            }
+            (Some(stage), Some((a, d))) => match StageId::parse(&stage) {
+                Some(id) => Some((id, a, d)),
+                None => return Err(Invalid::new(s, "hang_stage", &stage, StageId::names())),
+            },
             (Some(_), None) => {
                 return Err(Invalid::new(
                     s,
@@ -358,12 +353,7 @@ impl RawFaults {
                 ))
             }
             (None, Some(_)) => {
-                return Err(Invalid::new(
-                    s,
-                    "hang_stage",
-                    "(missing)",
-                    crate::service::STAGES.join(", "),
-                ))
+                return Err(Invalid::new(s, "hang_stage", "(missing)", StageId::names()))
             }
         };
         Ok(SimFaults {
@@ -376,17 +366,65 @@ impl RawFaults {
 }
 
 impl RawConfig {
-    /// The second stage: every value checked and typed.
+    /// The second stage: every value checked and typed, section by section.
     pub fn validate(self, base: &Path) -> Result<Config, Invalid> {
         let source = self.source.validate(base)?;
+        let camera = self.camera.validate(&source)?;
+        let marker_diameter_m = range(
+            "marker",
+            "diameter_m",
+            self.marker.diameter_m.unwrap_or(0.30),
+            |v| v > 0.01 && v <= 10.0,
+            "above 0.01 and at most 10 m",
+        )?;
+        let zoom = self.zoom.validate()?;
+        let (detect, led_colour) = self.detect.validate(base, self.marker.colour)?;
+        self.controller.validate().map_err(|e| match e {
+            crate::control::ControlError::OutOfRange {
+                name,
+                value,
+                allowed,
+            } => Invalid::new("controller", name, value, allowed),
+        })?;
+        let filter = self.filter.validate()?;
+        let site = self.site.validate()?;
+        let service = self.service.validate(base)?;
+        let output = self.output.validate(base, service.state_dir.clone())?;
+        let status = match self.status {
+            None => None,
+            Some(s) => Some(s.validate()?),
+        };
+        Ok(Config {
+            source,
+            camera,
+            marker_diameter_m,
+            led_colour,
+            zoom,
+            detect,
+            controller: self.controller,
+            filter,
+            site,
+            output,
+            status,
+            service,
+        })
+    }
+}
 
-        let c = self.camera;
+impl RawCamera {
+    fn validate(self, source: &SourceConfig) -> Result<CameraConfig, Invalid> {
+        let c = self;
         let url = c.url.unwrap_or_else(|| match source {
             SourceConfig::Sim { .. } => "sim".into(),
             _ => "panasonic://192.168.0.10".into(),
         });
         let simulated = url == "sim" || url.starts_with("emulated:");
-        if simulated && !matches!(source, SourceConfig::Sim { .. }) {
+        // A replay drives no camera: the file it was recorded with may name the simulator's.
+        let needs_camera = !matches!(
+            source,
+            SourceConfig::Sim { .. } | SourceConfig::Files { .. }
+        );
+        if simulated && needs_camera {
             return Err(Invalid::new(
                 "camera",
                 "url",
@@ -455,16 +493,13 @@ impl RawConfig {
                 "above 0 and at most 30 s",
             )?,
         };
+        Ok(camera)
+    }
+}
 
-        let marker_diameter_m = range(
-            "marker",
-            "diameter_m",
-            self.marker.diameter_m.unwrap_or(0.30),
-            |v| v > 0.01 && v <= 10.0,
-            "above 0.01 and at most 10 m",
-        )?;
-
-        let zoom = match self.zoom.hfov_deg {
+impl RawZoom {
+    fn validate(self) -> Result<ZoomTable, Invalid> {
+        Ok(match self.hfov_deg {
             None => ZoomTable::paper(),
             Some(h) => {
                 let shown = format!("{h:?}");
@@ -482,9 +517,18 @@ impl RawConfig {
                     hfov_rad: h.iter().map(|d| d.to_radians()).collect(),
                 }
             }
-        };
+        })
+    }
+}
 
-        let d = self.detect;
+impl RawDetect {
+    /// The detector sections, and the marker's colour (`[marker] colour`, else the CNN's).
+    fn validate(
+        self,
+        base: &Path,
+        marker_colour: Option<LedColour>,
+    ) -> Result<(DetectConfig, LedColour), Invalid> {
+        let d = self;
         let detector = match d.detector.as_deref().unwrap_or("traditional") {
             "traditional" => DetectorKind::Traditional,
             "cnn" => DetectorKind::Cnn,
@@ -502,7 +546,7 @@ impl RawConfig {
             .map_err(|e| detect_invalid("detect.traditional", e))?;
         let mut cnn = d.cnn;
         // One colour for both detectors: `[marker] colour`, or the older `[detect.cnn] led_colour`.
-        let led_colour = self.marker.colour.unwrap_or(cnn.led_colour);
+        let led_colour = marker_colour.unwrap_or(cnn.led_colour);
         cnn.validate()
             .map_err(|e| detect_invalid("detect.cnn", e))?;
         cnn.model = cnn.model.map(|m| resolve(base, m));
@@ -515,16 +559,13 @@ impl RawConfig {
             traditional: d.traditional,
             cnn,
         };
+        Ok((detect, led_colour))
+    }
+}
 
-        self.controller.validate().map_err(|e| match e {
-            crate::control::ControlError::OutOfRange {
-                name,
-                value,
-                allowed,
-            } => Invalid::new("controller", name, value, allowed),
-        })?;
-
-        let f = self.filter;
+impl RawFilter {
+    fn validate(self) -> Result<FilterConfig, Invalid> {
+        let f = self;
         let kind = match f.kind.as_deref().unwrap_or("apf") {
             "apf" => RangeFilter::ApfEccentric,
             "apf-paper" => RangeFilter::Apf,
@@ -564,8 +605,13 @@ impl RawConfig {
                 n
             },
         };
+        Ok(filter)
+    }
+}
 
-        let st = self.site;
+impl RawSite {
+    fn validate(self) -> Result<SiteConfig, Invalid> {
+        let st = self;
         let frame = match st.frame.as_deref().unwrap_or("local_ned") {
             "local_ned" => LocalFrame::LocalNed,
             "local_frd" => LocalFrame::LocalFrd,
@@ -599,8 +645,13 @@ impl RawConfig {
             heading_rad: heading.to_radians(),
             camera_ned_m: cam,
         };
+        Ok(site)
+    }
+}
 
-        let sv = self.service;
+impl RawService {
+    fn validate(self, base: &Path) -> Result<ServiceConfig, Invalid> {
+        let sv = self;
         let state_dir = sv
             .state_dir
             .map(|p| resolve(base, p))
@@ -613,10 +664,16 @@ impl RawConfig {
                 |v| (0.2..=600.0).contains(&v),
                 "0.2 to 600 s",
             )?,
-            state_dir: state_dir.clone(),
+            state_dir,
         };
+        Ok(service)
+    }
+}
 
-        let o = self.output;
+impl RawOutput {
+    /// The outputs; the trajectory log goes to `state_dir` unless `[output.log] dir` says.
+    fn validate(self, base: &Path, state_dir: PathBuf) -> Result<OutputConfig, Invalid> {
+        let o = self;
         let log = if o.log.enabled.unwrap_or(true) {
             let l = o.log;
             Some(LogConfig {
@@ -662,89 +719,84 @@ impl RawConfig {
         };
         let mavlink = match o.mavlink {
             None => None,
-            Some(m) => {
-                let s = "output.mavlink";
-                let url = m.url.ok_or_else(|| {
+            Some(m) => Some(m.validate()?),
+        };
+        Ok(OutputConfig { log, udp, mavlink })
+    }
+}
+
+impl RawMavlink {
+    fn validate(self) -> Result<MavlinkConfig, Invalid> {
+        let m = self;
+        let s = "output.mavlink";
+        let url = m.url.ok_or_else(|| {
+            Invalid::new(
+                s,
+                "url",
+                "(missing)",
+                "udp:HOST:PORT or serial:/dev/ttyX:BAUD",
+            )
+        })?;
+        let link = if let Some(a) = url.strip_prefix("udp:") {
+            MavlinkLink::Udp(addr(s, "url", a)?)
+        } else if let Some(rest) = url.strip_prefix("serial:") {
+            let (p, b) = rest.rsplit_once(':').unwrap_or((rest, "57600"));
+            let baud: u32 = b
+                .parse()
+                .ok()
+                .filter(|b| (1200..=4_000_000).contains(b))
+                .ok_or_else(|| {
                     Invalid::new(
                         s,
                         "url",
-                        "(missing)",
-                        "udp:HOST:PORT or serial:/dev/ttyX:BAUD",
+                        &url,
+                        "serial:/dev/ttyX:BAUD with BAUD 1200 to 4000000",
                     )
                 })?;
-                let link = if let Some(a) = url.strip_prefix("udp:") {
-                    MavlinkLink::Udp(addr(s, "url", a)?)
-                } else if let Some(rest) = url.strip_prefix("serial:") {
-                    let (p, b) = rest.rsplit_once(':').unwrap_or((rest, "57600"));
-                    let baud: u32 = b
-                        .parse()
-                        .ok()
-                        .filter(|b| (1200..=4_000_000).contains(b))
-                        .ok_or_else(|| {
-                            Invalid::new(
-                                s,
-                                "url",
-                                &url,
-                                "serial:/dev/ttyX:BAUD with BAUD 1200 to 4000000",
-                            )
-                        })?;
-                    MavlinkLink::Serial {
-                        path: PathBuf::from(p),
-                        baud,
-                    }
-                } else {
-                    return Err(Invalid::new(
-                        s,
-                        "url",
-                        &url,
-                        "udp:HOST:PORT or serial:/dev/ttyX:BAUD",
-                    ));
-                };
-                let system_id = m.system_id.unwrap_or(1);
-                if system_id == 0 {
-                    return Err(Invalid::new(s, "system_id", 0, "1 to 255 (the vehicle's)"));
-                }
-                let component_id = m.component_id.unwrap_or(197);
-                if component_id == 0 {
-                    return Err(Invalid::new(s, "component_id", 0, "1 to 255"));
-                }
-                Some(MavlinkConfig {
-                    link,
-                    system_id,
-                    component_id,
-                })
+            MavlinkLink::Serial {
+                path: PathBuf::from(p),
+                baud,
             }
+        } else {
+            return Err(Invalid::new(
+                s,
+                "url",
+                &url,
+                "udp:HOST:PORT or serial:/dev/ttyX:BAUD",
+            ));
         };
-        let status = match self.status {
-            None => None,
-            Some(s) => Some(StatusConfig {
-                listen: addr(
-                    "status",
-                    "listen",
-                    s.listen.as_deref().unwrap_or("127.0.0.1:8080"),
-                )?,
-                jpeg_quality: {
-                    let q = s.jpeg_quality.unwrap_or(75);
-                    if !(10..=100).contains(&q) {
-                        return Err(Invalid::new("status", "jpeg_quality", q, "10 to 100"));
-                    }
-                    q
-                },
-            }),
-        };
-        Ok(Config {
-            source,
-            camera,
-            marker_diameter_m,
-            led_colour,
-            zoom,
-            detect,
-            controller: self.controller,
-            filter,
-            site,
-            output: OutputConfig { log, udp, mavlink },
-            status,
-            service,
+        let system_id = m.system_id.unwrap_or(1);
+        if system_id == 0 {
+            return Err(Invalid::new(s, "system_id", 0, "1 to 255 (the vehicle's)"));
+        }
+        let component_id = m.component_id.unwrap_or(197);
+        if component_id == 0 {
+            return Err(Invalid::new(s, "component_id", 0, "1 to 255"));
+        }
+        Ok(MavlinkConfig {
+            link,
+            system_id,
+            component_id,
+        })
+    }
+}
+
+impl RawStatus {
+    fn validate(self) -> Result<StatusConfig, Invalid> {
+        let s = self;
+        Ok(StatusConfig {
+            listen: addr(
+                "status",
+                "listen",
+                s.listen.as_deref().unwrap_or("127.0.0.1:8080"),
+            )?,
+            jpeg_quality: {
+                let q = s.jpeg_quality.unwrap_or(75);
+                if !(10..=100).contains(&q) {
+                    return Err(Invalid::new("status", "jpeg_quality", q, "10 to 100"));
+                }
+                q
+            },
         })
     }
 }

@@ -1,8 +1,9 @@
+// Size: the controller of §III-E (ROIs, search, pan/tilt, zoom, gates); 329 lines are its tests.
 //! Active PTZ control (§III-E): where to look for the marker in the next frame (the ROI, or the
 //! sliding-window search when it is lost), the zoom rule and the pan/tilt rule.
 
 use crate::geometry::{az_el_to_direction, direction_to_az_el, wrap_pi, CameraView, Vec3};
-use crate::ptz::{PtzCommand, ZoomTable};
+use crate::ptz::{push_command, Commands, PtzCommand, ZoomTable};
 use crate::types::{Detection, PtzPose, Roi};
 use serde::{Deserialize, Serialize};
 
@@ -265,7 +266,8 @@ pub struct Controller {
     mode: Mode,
     /// Base-frame direction of the last detection and its time.
     last_seen: Option<(Vec3, f64)>,
-    /// The marker's smoothed angular velocity (azimuth, elevation rates, rad/s) while tracked.
+    /// The marker's smoothed angular velocity (azimuth, elevation rates, rad/s) while tracked: an
+    /// exponential average of successive sightings, so no history is kept.
     velocity: Option<(f64, f64)>,
     /// The last detection's diameter 2a (pixels) and the horizontal field of view it was seen at.
     last_size: Option<(f64, f64)>,
@@ -424,17 +426,18 @@ impl Controller {
     }
 
     /// Commands to send first thing at start: a crashed process may have left the camera moving.
-    pub fn start(&mut self) -> Vec<PtzCommand> {
+    pub fn start(&mut self) -> Commands {
         self.started = true;
         self.zoom_state = 0;
         self.last_rates = Some((0.0, 0.0));
-        vec![PtzCommand::Stop, PtzCommand::Zoom { state: 0 }]
+        Commands::from_slice(&[PtzCommand::Stop, PtzCommand::Zoom { state: 0 }])
+            .expect("two commands fit")
     }
 
     /// Commands to send on exit: never leave a rate running.
-    pub fn stop(&mut self) -> Vec<PtzCommand> {
+    pub fn stop(&mut self) -> Commands {
         self.last_rates = Some((0.0, 0.0));
-        vec![PtzCommand::Stop]
+        Commands::from_slice(&[PtzCommand::Stop]).expect("one command fits")
     }
 
     /// Updates the smoothed angular velocity with a detection's direction at `t`.
@@ -479,16 +482,19 @@ impl Controller {
     }
 
     /// Queues a rate command unless it equals the last one.
-    fn set_rates(&mut self, cmds: &mut Vec<PtzCommand>, pan_rate: f64, tilt_rate: f64) {
+    fn set_rates(&mut self, cmds: &mut Commands, pan_rate: f64, tilt_rate: f64) {
         if self.last_rates != Some((pan_rate, tilt_rate)) {
-            cmds.push(if pan_rate == 0.0 && tilt_rate == 0.0 {
-                PtzCommand::Stop
-            } else {
-                PtzCommand::PanTiltRate {
-                    pan_rad_s: pan_rate,
-                    tilt_rad_s: tilt_rate,
-                }
-            });
+            push_command(
+                cmds,
+                if pan_rate == 0.0 && tilt_rate == 0.0 {
+                    PtzCommand::Stop
+                } else {
+                    PtzCommand::PanTiltRate {
+                        pan_rad_s: pan_rate,
+                        tilt_rad_s: tilt_rate,
+                    }
+                },
+            );
             self.last_rates = Some((pan_rate, tilt_rate));
         }
     }
@@ -501,10 +507,10 @@ impl Controller {
         detection: Option<&Detection>,
         pose: &PtzPose,
         frame_period_s: f64,
-    ) -> Vec<PtzCommand> {
-        let mut cmds = Vec::new();
+    ) -> Commands {
+        let mut cmds = Commands::new();
         if !self.started {
-            cmds.extend(self.start());
+            cmds = self.start();
         }
         let p = self.params;
         let view = self.view(pose);
@@ -527,7 +533,11 @@ impl Controller {
                 let (fa, fe) = self.feedforward();
                 let pan_rate = self.damp_pan(pan_rate + fa, pose);
                 self.set_rates(&mut cmds, pan_rate, tilt_rate + fe);
-                if t - self.last_zoom_check >= p.zoom_interval_s {
+                // One state at a time, and the next only once the camera reports the last: a
+                // camera that is not answering (or slow to zoom) would otherwise be sent several
+                // states in at once when it comes back, and lose the marker.
+                let arrived = (pose.zoom_pos - self.zoom_state as f64).abs() < 0.5;
+                if arrived && t - self.last_zoom_check >= p.zoom_interval_s {
                     self.last_zoom_check = t;
                     let step = zoom_step(e.diameter(), p.roi_px as f64, &p);
                     let next = (self.zoom_state as i32 + step)
@@ -544,7 +554,7 @@ impl Controller {
                     };
                     if next != self.zoom_state && keeps_in_view {
                         self.zoom_state = next;
-                        cmds.push(PtzCommand::Zoom { state: next });
+                        push_command(&mut cmds, PtzCommand::Zoom { state: next });
                     }
                 }
             }
@@ -578,9 +588,12 @@ impl Controller {
                     {
                         self.last_zoom_check = t;
                         self.zoom_state -= 1;
-                        cmds.push(PtzCommand::Zoom {
-                            state: self.zoom_state,
-                        });
+                        push_command(
+                            &mut cmds,
+                            PtzCommand::Zoom {
+                                state: self.zoom_state,
+                            },
+                        );
                     }
                 } else {
                     // A missed frame while tracking: do not keep turning on an old error, but
@@ -613,17 +626,16 @@ mod tests {
     use crate::types::Ellipse;
 
     fn det(u: f64, v: f64, a: f64) -> Detection {
-        Detection {
-            ellipse: Ellipse {
+        Detection::fitted(
+            Ellipse {
                 u,
                 v,
                 a,
                 b: a * 0.8,
                 phi: 0.0,
             },
-            score: 1.0,
-            size_sigma_rel: 0.0,
-        }
+            1.0,
+        )
     }
 
     fn pose(z: u8) -> PtzPose {
@@ -700,6 +712,36 @@ mod tests {
             assert!(w[1].0 - w[0].0 >= 1.0 - 1e-9, "{zooms:?}");
             assert_eq!(w[1].1, w[0].1 + 1);
         }
+    }
+
+    /// A camera that does not follow (silent, or slow to zoom) is not sent further states in:
+    /// the next step waits until the reported zoom is within half a state of the last one sent.
+    #[test]
+    fn the_next_zoom_step_waits_for_the_camera_to_get_there() {
+        let mut c = ctl();
+        let mut sent = Vec::new();
+        for k in 0..60 {
+            let t = k as f64 * 0.08;
+            // The camera stays at state 0 for 3 s, then reports what was asked.
+            let reported = if t < 3.0 { 0 } else { c.zoom_state() };
+            for cmd in c.update(t, Some(&det(960.0, 540.0, 20.0)), &pose(reported), 0.08) {
+                match cmd {
+                    // The start's zoom-out is not a step in.
+                    PtzCommand::Zoom { state } if state > 0 => sent.push((t, state)),
+                    _ => {}
+                }
+            }
+        }
+        let before: Vec<_> = sent.iter().filter(|(t, _)| *t < 3.0).collect();
+        assert_eq!(
+            before.len(),
+            1,
+            "one state in while the camera lags: {sent:?}"
+        );
+        assert!(
+            sent.iter().any(|(t, s)| *t >= 3.0 && *s == 2),
+            "then on: {sent:?}"
+        );
     }
 
     #[test]
@@ -783,7 +825,7 @@ mod tests {
             }
             t += 0.08;
         }
-        assert_eq!(first, Some(vec![PtzCommand::Stop]));
+        assert_eq!(first.as_deref(), Some(&[PtzCommand::Stop][..]));
     }
 
     #[test]

@@ -8,8 +8,8 @@
 
 use super::refine::{refine_ellipse, RefineParams};
 use super::traditional::{TraditionalDetector, TraditionalParams};
-use super::{DetectError, Detector, Stage};
-use crate::types::{Detection, Ellipse, RgbImage};
+use super::{DetectError, Detector};
+use crate::types::{Detection, Ellipse, NetworkEllipse, Provenance, RgbImage};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -81,6 +81,10 @@ pub struct CnnParams {
     /// The 1-σ error of the CNN's own a, as a fraction of a, stated with an ellipse neither the
     /// refinement nor the assist replaced: the range filter weighs such a measurement less.
     pub cnn_size_sigma_rel: f64,
+    /// The 1-σ error of the CNN's own centre (u and v each), pixels, stated with an ellipse neither
+    /// the refinement nor the assist replaced: the position's covariance across the ray grows by
+    /// it. S path seed 1, 250 frames: CNN-only centres 6.5 px off in the median (refined 0.85).
+    pub cnn_centre_sigma_px: f64,
 }
 
 impl Default for CnnParams {
@@ -95,6 +99,7 @@ impl Default for CnnParams {
             assist_agree_fraction: 0.3,
             assist_params: TraditionalParams::default(),
             cnn_size_sigma_rel: 0.08,
+            cnn_centre_sigma_px: 6.0,
         }
     }
 }
@@ -130,6 +135,15 @@ impl CnnParams {
                 "a number at least 0",
             ));
         }
+        if !(self.cnn_centre_sigma_px.is_finite()
+            && (0.0..=1000.0).contains(&self.cnn_centre_sigma_px))
+        {
+            return Err(bad(
+                "cnn_centre_sigma_px",
+                self.cnn_centre_sigma_px,
+                "0 to 1000 pixels",
+            ));
+        }
         Ok(())
     }
 }
@@ -146,10 +160,6 @@ pub struct CnnDetector {
     params: CnnParams,
     /// The traditional detector of the assist (None when `assist` is off).
     assist: Option<TraditionalDetector>,
-    /// The unrefined answer of the last call (for reports comparing CNN-only and refined).
-    last_raw: Option<Detection>,
-    /// How the last call's ellipse was obtained.
-    last_stage: Option<Stage>,
 }
 
 /// The name of tract's rewrite that runs every convolution channel-last (NHWC).
@@ -316,8 +326,6 @@ impl CnnDetector {
             side,
             params,
             assist,
-            last_raw: None,
-            last_stage: None,
         };
         // One run now, so a model with the wrong output fails at load, not mid-flight.
         let probe = RgbImage::new(side as u32, side as u32);
@@ -334,11 +342,6 @@ impl CnnDetector {
     /// run channel-last (all of them with [`Layout::ChannelsLast`] on this tract).
     pub fn rewrite(&self) -> Rewrite {
         self.rewrite
-    }
-
-    /// The CNN's own answer for the last ROI, before refinement.
-    pub fn last_unrefined(&self) -> Option<Detection> {
-        self.last_raw
     }
 
     /// The input tensor for a square ROI (resized, channel-swapped, scaled to [0, 1]).
@@ -450,51 +453,43 @@ impl Detector for CnnDetector {
         let sq = square(roi);
         let (p, e) = self.infer(&sq).ok()?;
         if p < self.params.presence_threshold {
-            self.last_raw = None;
-            self.last_stage = None;
             return None;
         }
-        let raw = Detection {
+        let network = NetworkEllipse {
             ellipse: e,
-            score: p,
             size_sigma_rel: self.params.cnn_size_sigma_rel,
+            centre_sigma_px: self.params.cnn_centre_sigma_px,
         };
-        self.last_raw = Some(raw);
         let refined = self
             .params
             .refine
             .then(|| refine_ellipse(roi, &e, self.params.led_colour, &self.params.refine_params))
             .flatten();
-        let (ellipse, stage) = match refined {
-            Some(r) => (r, Stage::Refined),
+        let confirmed = |e, p| (e, p, 0.0, 0.0);
+        let (ellipse, provenance, size_sigma_rel, centre_sigma_px) = match refined {
+            Some(r) => confirmed(r, Provenance::Refined(network)),
             None => match self
                 .assist
                 .as_mut()
                 .filter(|_| self.params.refine)
                 .and_then(|d| assisted_fit(d, &self.params, roi, &e))
             {
-                Some(a) => (a, Stage::Assisted),
-                None => (e, Stage::Cnn),
+                Some(a) => confirmed(a, Provenance::Assisted(network)),
+                None => (
+                    e,
+                    Provenance::Network,
+                    network.size_sigma_rel,
+                    network.centre_sigma_px,
+                ),
             },
         };
-        self.last_stage = Some(stage);
         Some(Detection {
             ellipse,
             score: p,
-            size_sigma_rel: if stage == Stage::Cnn {
-                self.params.cnn_size_sigma_rel
-            } else {
-                0.0
-            },
+            size_sigma_rel,
+            centre_sigma_px,
+            provenance,
         })
-    }
-
-    fn unrefined(&self) -> Option<Detection> {
-        self.last_raw
-    }
-
-    fn stage(&self) -> Option<Stage> {
-        self.last_stage
     }
 
     fn confirms(&self) -> bool {

@@ -9,6 +9,9 @@
 //! that is why our answer agrees with OpenCV's to floating-point accuracy although OpenCV
 //! normalises differently.
 
+// The 3×3 algebra is written out: the fit needs the eigenvectors of a non-symmetric 3×3 pencil,
+// which nalgebra does not give (its Schur form gives the eigenvalues only), and the closed form
+// below matches OpenCV's to rounding.
 // `!(x > 0.0)` is deliberate throughout: it rejects NaN as well as non-positive values.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 

@@ -22,20 +22,13 @@ pub enum DetectError {
     Model { path: String, problem: String },
 }
 
-/// A detector sees pixels only: it gets one ROI image and answers in that image's pixels.
+/// A detector sees pixels only: it gets one ROI image and answers in that image's pixels, saying
+/// with each answer where its ellipse came from ([`Provenance`](crate::types::Provenance)).
 pub trait Detector: Send {
     /// Short name for reports ("traditional", "cnn").
     fn name(&self) -> &'static str;
     /// Finds the marker in `roi`, or `None` when it is not there.
     fn detect(&mut self, roi: &RgbImage) -> Option<Detection>;
-    /// For detectors with a refinement step: the answer of the last `detect` before refinement.
-    fn unrefined(&self) -> Option<Detection> {
-        None
-    }
-    /// For detectors with a refinement step: where the last detection's ellipse came from.
-    fn stage(&self) -> Option<Stage> {
-        None
-    }
     /// Whether this detector checks its answers on the LED pixels (the CNN with its refinement
     /// on): only then can a search insist on a confirmed answer (`acquire_needs_fit`).
     fn confirms(&self) -> bool {
@@ -48,14 +41,41 @@ pub trait Detector: Send {
     }
 }
 
-/// Where a detection's ellipse came from.
+/// Which detector drives the loop (`[detect] detector`, `--detector`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
-pub enum Stage {
-    /// The sub-pixel refinement of the CNN's ellipse took.
-    Refined,
-    /// The refinement did not take; the traditional fit on the ROI agreed with the CNN.
-    Assisted,
-    /// Neither: the CNN's own ellipse.
+pub enum DetectorKind {
+    Traditional,
     Cnn,
+}
+
+impl DetectorKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            DetectorKind::Traditional => "traditional",
+            DetectorKind::Cnn => "cnn",
+        }
+    }
+}
+
+/// The detector sections of the configuration (`[detect]`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DetectConfig {
+    pub detector: DetectorKind,
+    pub traditional: traditional::TraditionalParams,
+    /// The CNN's settings; its assist uses `traditional` (set by [`build`]).
+    pub cnn: cnn::CnnParams,
+}
+
+/// The detector of `kind` with the settings of `d`: the one constructor every command uses.
+pub fn build(kind: DetectorKind, d: &DetectConfig) -> Result<Box<dyn Detector>, DetectError> {
+    Ok(match kind {
+        DetectorKind::Traditional => Box::new(traditional::TraditionalDetector::new(
+            d.traditional.clone(),
+        )?),
+        DetectorKind::Cnn => Box::new(cnn::CnnDetector::new(cnn::CnnParams {
+            assist_params: d.traditional.clone(),
+            ..d.cnn.clone()
+        })?),
+    })
 }

@@ -1,3 +1,4 @@
+// Size: the paper's baseline end to end (colour mask, closing, components, grouping, fit, gates); 374 lines are its tests.
 //! Traditional ellipse detection, the paper's baseline "TED" (§IV, Fig. 6, Tables II–III):
 //! colour threshold → binary mask → contours → direct ellipse fit → gates, best candidate wins.
 //!
@@ -371,11 +372,7 @@ impl Detector for TraditionalDetector {
                 }
             }
         }
-        best.map(|s| Detection {
-            ellipse: s.ellipse,
-            score: s.score,
-            size_sigma_rel: 0.0,
-        })
+        best.map(|s| Detection::fitted(s.ellipse, s.score))
     }
 }
 

@@ -83,7 +83,8 @@ pub struct LocaliserParams {
     pub sigma_min: f64,
     pub direction: DirectionModel,
     pub hfov_source: HfovSource,
-    /// Pixel noise of the ellipse centre, for the angular part of the covariance.
+    /// Pixel noise of the ellipse centre (u and v each), for the covariance across the ray, where
+    /// the detection states none (a fit on the LED pixels).
     pub centre_sigma_px: f64,
     /// Noise of the semi-major axis, for ρ's variance where the filter gives none.
     pub size_sigma_px: f64,
@@ -112,6 +113,45 @@ impl LocaliserParams {
             reset_after_s: 2.0,
         }
     }
+}
+
+/// The covariance of p = ρ·d (DESIGN: "Covariance"): ρ's variance along the direction `d`, and the
+/// centre's pixel noise (σ in u and in v, independent) through the Jacobian of the ray at pixel
+/// (u, v): ∂ray/∂u = R·(I − n̂n̂ᵀ)·(0, −1, 0)/|r| for the camera-frame ray r = (f, −(u − w/2),
+/// −(v − h/2)), n̂ = r/|r|, R the pan/tilt rotation; the same for v with (0, 0, −1). Off the image
+/// centre a pixel spans a smaller angle (|r| > f), and the two directions differ.
+pub fn position_covariance(
+    view: &CameraView,
+    u: f64,
+    v: f64,
+    d: Vec3,
+    rho: f64,
+    rho_var: f64,
+    centre_sigma_px: f64,
+) -> [[f64; 3]; 3] {
+    use nalgebra::{Matrix3, Rotation3, Vector3};
+    let r = Vector3::new(
+        view.focal(),
+        -(u - view.width / 2.0),
+        -(v - view.height / 2.0),
+    );
+    let len = r.norm();
+    let n = r / len;
+    let across = (Matrix3::identity() - n * n.transpose()) / len;
+    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), view.pan)
+        * Rotation3::from_axis_angle(&Vector3::y_axis(), -view.tilt);
+    let j_u = rot * (across * Vector3::new(0.0, -1.0, 0.0));
+    let j_v = rot * (across * Vector3::new(0.0, 0.0, -1.0));
+    let d = Vector3::from(d);
+    let c = d * d.transpose() * rho_var
+        + (j_u * j_u.transpose() + j_v * j_v.transpose()) * (rho * centre_sigma_px).powi(2);
+    let mut out = [[0.0; 3]; 3];
+    for (i, row) in out.iter_mut().enumerate() {
+        for (k, x) in row.iter_mut().enumerate() {
+            *x = c[(i, k)];
+        }
+    }
+    out
 }
 
 /// One position estimate (DESIGN: the shared output schema's numbers).
@@ -200,6 +240,10 @@ impl Localiser {
         self.kind
     }
 
+    pub fn params(&self) -> &LocaliserParams {
+        &self.p
+    }
+
     fn reset(&mut self) -> Result<(), EstimateError> {
         self.az_lp.reset();
         self.el_lp.reset();
@@ -279,16 +323,12 @@ impl Localiser {
         };
         let d = geometry::az_el_to_direction(az, el);
         let position_m = geometry::scale(d, rho);
-        // ρ's variance along the ray, the centre's pixel noise across it (DESIGN: covariance).
-        let ang_var = (self.p.centre_sigma_px / view.focal()).powi(2) * rho * rho;
-        let mut cov = [[0.0; 3]; 3];
-        for (i, row) in cov.iter_mut().enumerate() {
-            for (j, c) in row.iter_mut().enumerate() {
-                let dd = d[i] * d[j];
-                let id = if i == j { 1.0 } else { 0.0 };
-                *c = rho_var * dd + ang_var * (id - dd);
-            }
-        }
+        let centre_sigma = if det.centre_sigma_px > 0.0 {
+            det.centre_sigma_px
+        } else {
+            self.p.centre_sigma_px
+        };
+        let cov = position_covariance(&view, e.u, e.v, d, rho, rho_var, centre_sigma);
         Some(Estimate {
             t_s: t,
             position_m,
@@ -302,5 +342,62 @@ impl Localiser {
             zoom_state: pose.zoom_state,
             score: det.score,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The covariance through the ray's Jacobian, against finite differences of the ray itself:
+    /// the across-ray part is ρ²σ²(J_u J_uᵀ + J_v J_vᵀ) with J the ray's change per pixel (to 1e-6
+    /// relative), ρ's variance lies along the ray, and off-centre a pixel spans less than at the
+    /// centre (the old isotropic (σ/f)²ρ² overstated it there).
+    #[test]
+    fn the_position_covariance_follows_the_rays_jacobian() {
+        let view = CameraView {
+            pan: 0.4,
+            tilt: 0.7,
+            hfov: 0.6,
+            width: 1920.0,
+            height: 1080.0,
+        };
+        let (rho, rho_var, sigma) = (12.0, 0.09, 2.0);
+        for (u, v) in [(960.0, 540.0), (1700.0, 200.0)] {
+            let d = view.pixel_ray(u, v);
+            let c = position_covariance(&view, u, v, d, rho, rho_var, sigma);
+            let h = 1e-3;
+            let ju = geometry::scale(
+                geometry::sub(view.pixel_ray(u + h, v), view.pixel_ray(u - h, v)),
+                0.5 / h,
+            );
+            let jv = geometry::scale(
+                geometry::sub(view.pixel_ray(u, v + h), view.pixel_ray(u, v - h)),
+                0.5 / h,
+            );
+            for i in 0..3 {
+                for k in 0..3 {
+                    let want = rho_var * d[i] * d[k]
+                        + (rho * sigma).powi(2) * (ju[i] * ju[k] + jv[i] * jv[k]);
+                    assert!(
+                        (c[i][k] - want).abs() <= 1e-6 * want.abs().max(1e-4),
+                        "({u}, {v}) [{i}][{k}]: {} vs {want}",
+                        c[i][k]
+                    );
+                }
+            }
+            // Along the ray: ρ's variance alone.
+            let along: f64 = (0..3)
+                .map(|i| (0..3).map(|k| d[i] * c[i][k] * d[k]).sum::<f64>())
+                .sum();
+            assert!((along - rho_var).abs() < 1e-9, "{along}");
+            let across = (0..3).map(|i| c[i][i]).sum::<f64>() - along;
+            let iso = 2.0 * (sigma / view.focal() * rho).powi(2);
+            if u == 960.0 {
+                assert!((across - iso).abs() < 1e-9 * iso, "{across} vs {iso}");
+            } else {
+                assert!(across < 0.95 * iso, "off-centre {across} vs {iso}");
+            }
+        }
     }
 }

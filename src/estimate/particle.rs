@@ -1,3 +1,4 @@
+// Size: the SIR and adaptive particle filters of Alg. 1; 321 lines are their tests.
 //! The adaptive SIR particle filter on the range ρ (§III-F, Algorithm 1, Eqs. (5)–(6)).
 //!
 //! State (ρ, ρ̇) with constant-velocity prediction ρk = ρk−1 + ρ̇k−1·dt, ρ̇k = ρ̇k−1 (the paper's

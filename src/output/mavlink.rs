@@ -155,6 +155,22 @@ impl MavlinkSink {
     }
 }
 
+impl super::Sink for MavlinkSink {
+    fn name(&self) -> &'static str {
+        "MAVLink"
+    }
+    fn record(&mut self, f: &super::FrameOutput, _now_s: f64) -> Result<(), OutputError> {
+        if let Some(r) = &f.record {
+            self.send_record(r);
+        }
+        Ok(())
+    }
+    fn tick(&mut self, now_s: f64) -> Result<(), OutputError> {
+        MavlinkSink::tick(self, now_s);
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

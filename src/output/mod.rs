@@ -10,8 +10,9 @@ pub mod udp;
 use crate::config::{LocalFrame, SiteConfig};
 use crate::control::Mode;
 use crate::estimate::localiser::Estimate;
-use crate::types::PtzPose;
+use crate::types::{Detection, PtzPose, RgbImage, Roi};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// Errors of an output; each names the file or address.
 #[derive(Debug, thiserror::Error)]
@@ -29,6 +30,39 @@ impl OutputError {
             what: what.to_string(),
             source,
         }
+    }
+}
+
+/// One processed frame as the outputs receive it: what the pipeline found, and the record of its
+/// estimate when there was one.
+pub struct FrameOutput {
+    pub index: u64,
+    pub t_s: f64,
+    pub image: Arc<RgbImage>,
+    pub detection: Option<Detection>,
+    pub rois: Vec<Roi>,
+    pub pose: PtzPose,
+    pub mode: Mode,
+    pub record: Option<Record>,
+}
+
+/// Where processed frames go: the trajectory log, UDP, MAVLink, the status page, the recorder.
+/// The service's output thread is a loop over sinks: `record` for each frame, `tick` every turn
+/// (also without frames), `close` once at the end.
+pub trait Sink: Send {
+    /// Names the sink in log lines and counts.
+    fn name(&self) -> &'static str;
+    fn record(&mut self, frame: &FrameOutput, now_s: f64) -> Result<(), OutputError>;
+    fn tick(&mut self, _now_s: f64) -> Result<(), OutputError> {
+        Ok(())
+    }
+    fn close(&mut self) -> Result<(), OutputError> {
+        Ok(())
+    }
+    /// Lines a log sink has written since it opened (the run summary's `log_lines`); none for a
+    /// sink that keeps no log.
+    fn lines_logged(&self) -> Option<u64> {
+        None
     }
 }
 
@@ -71,7 +105,10 @@ pub struct Record {
     pub frame_index: u64,
     /// "locked" while tracking, "searching" while the controller hunts for the marker.
     pub lock: String,
-    /// Camera base frame: x forward (pan 0), y left, z up.
+    /// The frame x_m, y_m, z_m and covariance_m2 are in: "camera_base", the camera's base frame
+    /// (x forward at pan 0, y left, z up; origin at the pan/tilt centre).
+    #[serde(default = "camera_base")]
+    pub base_frame: String,
     pub x_m: f64,
     pub y_m: f64,
     pub z_m: f64,
@@ -90,6 +127,13 @@ pub struct Record {
     pub reset_counter: u8,
     /// 1 (worst) to 100 (best); from the detection score and the range's spread.
     pub quality: u8,
+}
+
+/// The name of the camera base frame in [`Record::base_frame`].
+pub const CAMERA_BASE: &str = "camera_base";
+
+fn camera_base() -> String {
+    CAMERA_BASE.into()
 }
 
 /// The lock state's name in the outputs.
@@ -154,6 +198,12 @@ pub fn wall_time(
     }
 }
 
+/// The UTC a record gets for a time with no calendar (the simulator's virtual time, a replayed
+/// recording): counted from the UNIX epoch, so `t_utc` 1970-01-01T00:00:…Z is the time itself.
+pub fn epoch_wall(t_s: f64) -> std::time::SystemTime {
+    std::time::UNIX_EPOCH + std::time::Duration::from_secs_f64(t_s.max(0.0))
+}
+
 /// Everything a record is made from.
 pub struct RecordInput<'a> {
     pub estimate: &'a Estimate,
@@ -182,6 +232,7 @@ impl Record {
             time_usec,
             frame_index: i.frame_index,
             lock: lock_name(i.mode).to_string(),
+            base_frame: camera_base(),
             x_m: p[0],
             y_m: p[1],
             z_m: p[2],

@@ -61,6 +61,25 @@ pub struct StatusBoard {
     inner: Arc<Mutex<Inner>>,
 }
 
+/// The board as the output thread's sink: the latest frame, and the latest estimate's record.
+impl super::Sink for StatusBoard {
+    fn name(&self) -> &'static str {
+        "status page"
+    }
+    fn record(&mut self, f: &super::FrameOutput, _now_s: f64) -> Result<(), super::OutputError> {
+        if let Some(r) = &f.record {
+            self.set_estimate(Some(r.clone()));
+        }
+        self.set_frame(FrameView {
+            index: f.index,
+            image: f.image.clone(),
+            detection: f.detection,
+            rois: f.rois.clone(),
+        });
+        Ok(())
+    }
+}
+
 impl StatusBoard {
     pub fn set_service(&self, s: ServiceState) {
         self.lock().service = s;
@@ -271,11 +290,10 @@ mod tests {
         board.set_frame(FrameView {
             index: 1,
             image: Arc::new(img),
-            detection: Some(Detection {
-                ellipse: Ellipse::normalised(160.0, 120.0, 50.0, 30.0, 0.3),
-                score: 0.9,
-                size_sigma_rel: 0.0,
-            }),
+            detection: Some(Detection::fitted(
+                Ellipse::normalised(160.0, 120.0, 50.0, 30.0, 0.3),
+                0.9,
+            )),
             rois: vec![Roi {
                 x: 10,
                 y: 10,

@@ -182,6 +182,27 @@ impl TrajectoryLog {
     }
 }
 
+impl super::Sink for TrajectoryLog {
+    fn name(&self) -> &'static str {
+        "trajectory log"
+    }
+    fn record(&mut self, f: &super::FrameOutput, now_s: f64) -> Result<(), OutputError> {
+        match &f.record {
+            Some(r) => self.write(r, now_s),
+            None => Ok(()),
+        }
+    }
+    fn tick(&mut self, now_s: f64) -> Result<(), OutputError> {
+        TrajectoryLog::tick(self, now_s)
+    }
+    fn close(&mut self) -> Result<(), OutputError> {
+        self.sync()
+    }
+    fn lines_logged(&self) -> Option<u64> {
+        Some(self.lines())
+    }
+}
+
 impl Drop for TrajectoryLog {
     fn drop(&mut self) {
         let _ = self.sync();
@@ -247,6 +268,7 @@ mod tests {
             time_usec: 1_800_000_000_000_000 + i * 80_000,
             frame_index: i,
             lock: "locked".into(),
+            base_frame: "camera_base".into(),
             x_m: 10.0,
             y_m: 1.0,
             z_m: 2.0,

@@ -1,3 +1,4 @@
+// Size: what every protocol and the worker share (the camera trait, commands, replies, zoom table, pose history with its head model); 142 lines of tests.
 //! PTZ cameras (§III-E): the trait every camera implements, the zoom table, the simulated camera,
 //! the real protocols (Panasonic AW over HTTP, VISCA over serial, UDP and TCP), a protocol-faithful
 //! emulator of each, the worker that keeps the frame loop off the wire, and a limiter.
@@ -123,6 +124,40 @@ impl Motion {
             PtzCommand::ZoomDrive { .. } => Motion::ZoomUnknown,
         }
     }
+}
+
+/// The commands of one frame: at most four (the start's stop and zoom-out, one rate, one zoom
+/// step), so a fixed capacity is the truth of the data.
+pub type Commands = heapless::Vec<PtzCommand, 4>;
+
+/// Appends to a frame's commands; the controller sends at most [`Commands`]' capacity a frame.
+pub fn push_command(cmds: &mut Commands, c: PtzCommand) {
+    cmds.push(c)
+        .expect("at most four commands a frame: start (2), a rate, a zoom step");
+}
+
+/// The head's whole position (pan, tilt, zoom position), asking up to `tries` times: a
+/// Panasonic AW answers pan/tilt and zoom in separate transactions, so one reply may hold half.
+/// The error is the last transaction's, or a garbled reply when no try gave both halves.
+pub fn query_complete(cam: &mut dyn PtzCamera, tries: usize) -> Result<(f64, f64, f64), PtzError> {
+    let (mut pan_tilt, mut zoom, mut err) = (None, None, None);
+    for _ in 0..tries {
+        match cam.query() {
+            Ok(r) => {
+                if r.has_pan_tilt {
+                    pan_tilt = Some((r.pan_rad, r.tilt_rad));
+                }
+                if r.has_zoom {
+                    zoom = Some(r.zoom_pos);
+                }
+            }
+            Err(e) => err = Some(e),
+        }
+        if let (Some((p, t)), Some(z)) = (pan_tilt, zoom) {
+            return Ok((p, t, z));
+        }
+    }
+    Err(err.unwrap_or_else(|| PtzError::Garbled("no complete position reply".into())))
 }
 
 /// A pan/tilt/zoom camera. Real ones speak a protocol; the simulated one models latency and limits.

@@ -139,17 +139,17 @@ pub fn parse_zoom(reply: &str) -> Result<u32, PtzError> {
     hex_field(data, "zoom")
 }
 
-/// Percent-encodes a command for the `cmd=` parameter (the `#` must go as `%23`).
+/// What `cmd=` keeps as it is: letters, digits and `-_.~:` (the `#` must go as `%23`).
+const CMD_KEEP: &percent_encoding::AsciiSet = &percent_encoding::NON_ALPHANUMERIC
+    .remove(b'-')
+    .remove(b'_')
+    .remove(b'.')
+    .remove(b'~')
+    .remove(b':');
+
+/// Percent-encodes a command for the `cmd=` parameter.
 pub fn url_encode(cmd: &str) -> String {
-    let mut s = String::with_capacity(cmd.len() + 4);
-    for b in cmd.bytes() {
-        if b.is_ascii_alphanumeric() || b"-_.~:".contains(&b) {
-            s.push(b as char);
-        } else {
-            s.push_str(&format!("%{b:02X}"));
-        }
-    }
-    s
+    percent_encoding::utf8_percent_encode(cmd, CMD_KEEP).to_string()
 }
 
 /// Settings of one Panasonic camera.

@@ -1,3 +1,4 @@
+// Size: the VISCA command and inquiry encodings, the reply parser and three transports (serial, IP, TCP); 93 lines of tests.
 //! VISCA (Sony's camera protocol, also spoken by PTZOptics-style cameras): message bytes, replies,
 //! the VISCA-over-IP header, and the client over serial, UDP (port 52381) and raw TCP.
 //!

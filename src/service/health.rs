@@ -4,11 +4,12 @@
 //! watchdog pings stop.
 
 use crate::clock::Clock;
+use crate::types::StageId;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
 pub struct Stage {
-    pub name: &'static str,
+    pub id: StageId,
     last_beat: AtomicU64,
     note: Mutex<String>,
 }
@@ -38,14 +39,13 @@ pub struct Health {
 }
 
 impl Health {
-    pub fn new(names: &[&'static str], clock: Arc<dyn Clock>, stall_timeout_s: f64) -> Self {
+    pub fn new(ids: &[StageId], clock: Arc<dyn Clock>, stall_timeout_s: f64) -> Self {
         let now = clock.now();
         Health {
             stages: Arc::new(
-                names
-                    .iter()
-                    .map(|n| Stage {
-                        name: n,
+                ids.iter()
+                    .map(|&id| Stage {
+                        id,
                         last_beat: AtomicU64::new(now.to_bits()),
                         note: Mutex::new(String::new()),
                     })
@@ -56,15 +56,16 @@ impl Health {
         }
     }
 
-    pub fn stage(&self, name: &str) -> &Stage {
+    /// The stage `id`; one that was not given to [`Health::new`] is a programming error.
+    pub fn stage(&self, id: StageId) -> &Stage {
         self.stages
             .iter()
-            .find(|s| s.name == name)
-            .unwrap_or_else(|| panic!("no stage {name}"))
+            .find(|s| s.id == id)
+            .unwrap_or_else(|| panic!("no stage {id}"))
     }
 
-    pub fn beat(&self, name: &str) {
-        self.stage(name).beat(self.clock.now());
+    pub fn beat(&self, id: StageId) {
+        self.stage(id).beat(self.clock.now());
     }
 
     /// (name, seconds since the last beat, healthy) for every stage.
@@ -74,7 +75,7 @@ impl Health {
             .iter()
             .map(|s| {
                 let idle = (now - s.last_beat()).max(0.0);
-                (s.name, idle, idle < self.stall_timeout_s)
+                (s.id.name(), idle, idle < self.stall_timeout_s)
             })
             .collect()
     }
@@ -96,14 +97,18 @@ mod tests {
     #[test]
     fn a_stage_that_stops_beating_turns_unhealthy_after_the_timeout() {
         let c = ManualClock::new(0.0);
-        let h = Health::new(&["capture", "detect"], Arc::new(c.clone()), 2.0);
+        let h = Health::new(
+            &[StageId::Capture, StageId::Detect],
+            Arc::new(c.clone()),
+            2.0,
+        );
         c.set(1.5);
-        h.beat("capture");
+        h.beat(StageId::Capture);
         assert!(h.all_healthy());
         c.set(2.5);
         let r = h.report();
         assert!(r[0].2 && !r[1].2, "{r:?}");
-        h.beat("detect");
+        h.beat(StageId::Detect);
         assert!(h.all_healthy());
     }
 }

@@ -3,6 +3,7 @@
 
 use super::report::Report;
 use super::runner::SimRun;
+use crate::output::{Record, RecordInput};
 use std::fs;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -26,91 +27,124 @@ fn io(path: &Path) -> impl Fn(std::io::Error) -> OutError + '_ {
     }
 }
 
+/// Fixed-precision text of an optional number ("" when absent).
+fn opt(x: Option<f64>, digits: usize) -> String {
+    x.map(|x| format!("{x:.digits$}")).unwrap_or_default()
+}
+
+/// `present, u, v, a, b` of a detector's answer (0 and blanks when there was none).
+fn found_fields(e: Option<crate::types::Ellipse>) -> [String; 5] {
+    [
+        (e.is_some() as u8).to_string(),
+        opt(e.map(|e| e.u), 2),
+        opt(e.map(|e| e.v), 2),
+        opt(e.map(|e| e.a), 2),
+        opt(e.map(|e| e.b), 2),
+    ]
+}
+
+/// One row per delivered frame: the pose used and the true one, the truth, the detection and
+/// where its ellipse came from, the shadow detector's answer, every chain's position and ρ.
+fn write_frames_csv(path: &Path, run: &SimRun) -> Result<(), csv::Error> {
+    let mut w = csv::Writer::from_path(path)?;
+    let mut header: Vec<String> = "frame,t_s,processed,mode,windows,pan_rad,tilt_rad,zoom_state,\
+        true_pan_rad,true_tilt_rad,true_hfov_rad,true_x_m,true_y_m,true_z_m,true_u_px,true_v_px,\
+        true_d_px,present,u_px,v_px,a_px,b_px,phi_rad,score,stage,shadow_present,shadow_u_px,\
+        shadow_v_px,shadow_a_px,shadow_b_px"
+        .split(',')
+        .map(String::from)
+        .collect();
+    for i in 0..run.rows.len() {
+        for k in ["x_m", "y_m", "z_m", "rho_m"] {
+            header.push(format!("c{i}_{k}"));
+        }
+    }
+    w.write_record(&header)?;
+    for fr in &run.frames {
+        let mut row = vec![
+            fr.index.to_string(),
+            format!("{:.4}", fr.t_s),
+            (fr.processed as u8).to_string(),
+            match fr.mode {
+                crate::control::Mode::Track => "track",
+                crate::control::Mode::Search => "search",
+            }
+            .to_string(),
+            fr.windows.to_string(),
+            opt(fr.pose.map(|p| p.pan_rad), 6),
+            opt(fr.pose.map(|p| p.tilt_rad), 6),
+            fr.pose
+                .map(|p| p.zoom_state.to_string())
+                .unwrap_or_default(),
+            format!("{:.6}", fr.true_pan_rad),
+            format!("{:.6}", fr.true_tilt_rad),
+            format!("{:.6}", fr.true_hfov_rad),
+        ];
+        row.extend(fr.truth_m.iter().map(|x| format!("{x:.4}")));
+        let t = fr.truth_px;
+        row.extend([
+            opt(t.map(|t| t.0), 2),
+            opt(t.map(|t| t.1), 2),
+            opt(t.map(|t| t.2), 2),
+        ]);
+        let d = fr.detection;
+        let e = d.map(|d| d.ellipse);
+        row.extend(found_fields(e));
+        row.extend([
+            opt(e.map(|e| e.phi), 4),
+            opt(d.map(|d| d.score), 3),
+            d.and_then(|d| d.provenance.stage_name())
+                .unwrap_or("")
+                .to_string(),
+        ]);
+        // The traditional detector in shadow (with `--detector cnn`), same ROIs.
+        let s = fr.shadow_detection.map(|d| d.ellipse);
+        row.extend(found_fields(s));
+        for est in &fr.estimates {
+            let p = est.map(|e| e.position_m);
+            row.extend([
+                opt(p.map(|p| p[0]), 4),
+                opt(p.map(|p| p[1]), 4),
+                opt(p.map(|p| p[2]), 4),
+                opt(est.map(|e| e.rho_m), 4),
+            ]);
+        }
+        w.write_record(&row)?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// Writes `records` to `path`, one JSON object per line (the trajectory log's schema).
+pub fn write_records(path: &Path, records: &[Record]) -> Result<(), OutError> {
+    let mut w = BufWriter::new(fs::File::create(path).map_err(io(path))?);
+    for rec in records {
+        serde_json::to_writer(&mut w, rec).map_err(|e| OutError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(e),
+        })?;
+        w.write_all(b"\n").map_err(io(path))?;
+    }
+    w.flush().map_err(io(path))
+}
+
 /// Writes everything for `run` into `dir` (created if missing); returns the files written.
 pub fn write_all(dir: &Path, run: &SimRun, report: &Report) -> Result<Vec<PathBuf>, OutError> {
     fs::create_dir_all(dir).map_err(io(dir))?;
     let mut written = Vec::new();
 
     let csv = dir.join("frames.csv");
-    {
-        let f = fs::File::create(&csv).map_err(io(&csv))?;
-        let mut w = BufWriter::new(f);
-        let mut header = String::from(
-            "frame,t_s,processed,mode,windows,pan_rad,tilt_rad,zoom_state,true_pan_rad,true_tilt_rad,true_hfov_rad,true_x_m,true_y_m,true_z_m,true_u_px,true_v_px,true_d_px,present,u_px,v_px,a_px,b_px,phi_rad,score,stage,shadow_present,shadow_u_px,shadow_v_px,shadow_a_px,shadow_b_px",
-        );
-        for (i, _) in run.rows.iter().enumerate() {
-            header.push_str(&format!(",c{i}_x_m,c{i}_y_m,c{i}_z_m,c{i}_rho_m"));
-        }
-        writeln!(w, "{header}").map_err(io(&csv))?;
-        for fr in &run.frames {
-            let mut line = format!(
-                "{},{:.4},{},{},{}",
-                fr.index,
-                fr.t_s,
-                fr.processed as u8,
-                match fr.mode {
-                    crate::control::Mode::Track => "track",
-                    crate::control::Mode::Search => "search",
-                },
-                fr.windows
-            );
-            match fr.pose {
-                Some(p) => line.push_str(&format!(
-                    ",{:.6},{:.6},{}",
-                    p.pan_rad, p.tilt_rad, p.zoom_state
-                )),
-                None => line.push_str(",,,"),
-            }
-            line.push_str(&format!(
-                ",{:.6},{:.6},{:.6},{:.4},{:.4},{:.4}",
-                fr.true_pan_rad,
-                fr.true_tilt_rad,
-                fr.true_hfov_rad,
-                fr.truth_m[0],
-                fr.truth_m[1],
-                fr.truth_m[2]
-            ));
-            match fr.truth_px {
-                Some((u, v, d)) => line.push_str(&format!(",{u:.2},{v:.2},{d:.2}")),
-                None => line.push_str(",,,"),
-            }
-            match fr.detection {
-                Some(d) => line.push_str(&format!(
-                    ",1,{:.2},{:.2},{:.2},{:.2},{:.4},{:.3}",
-                    d.ellipse.u, d.ellipse.v, d.ellipse.a, d.ellipse.b, d.ellipse.phi, d.score
-                )),
-                None => line.push_str(",0,,,,,,"),
-            }
-            line.push_str(match fr.stage {
-                Some(crate::detect::Stage::Refined) => ",refined",
-                Some(crate::detect::Stage::Assisted) => ",assisted",
-                Some(crate::detect::Stage::Cnn) => ",cnn",
-                None => ",",
-            });
-            // The traditional detector in shadow (with `--detector cnn`), same ROIs.
-            match fr.shadow_detection {
-                Some(d) => line.push_str(&format!(
-                    ",1,{:.2},{:.2},{:.2},{:.2}",
-                    d.ellipse.u, d.ellipse.v, d.ellipse.a, d.ellipse.b
-                )),
-                None => line.push_str(",0,,,,"),
-            }
-            for e in &fr.estimates {
-                match e {
-                    Some(e) => line.push_str(&format!(
-                        ",{:.4},{:.4},{:.4},{:.4}",
-                        e.position_m[0], e.position_m[1], e.position_m[2], e.rho_m
-                    )),
-                    None => line.push_str(",,,,"),
-                }
-            }
-            writeln!(w, "{line}").map_err(io(&csv))?;
-        }
-        w.flush().map_err(io(&csv))?;
-    }
+    write_frames_csv(&csv, run).map_err(|e| OutError::Io {
+        path: csv.clone(),
+        source: match e.into_kind() {
+            csv::ErrorKind::Io(e) => e,
+            other => std::io::Error::other(format!("{other:?}")),
+        },
+    })?;
     written.push(csv);
 
-    // The estimates of the chain that feeds outputs, one JSON object per line.
+    // The estimates of the chain that feeds outputs, one JSON object per line: the service's
+    // record (the trajectory log's, UDP's and /state's schema).
     let jsonl = dir.join("estimates.jsonl");
     {
         let chain = run
@@ -118,29 +152,25 @@ pub fn write_all(dir: &Path, run: &SimRun, report: &Report) -> Result<Vec<PathBu
             .iter()
             .position(|r| *r == run.options.output_filter.label())
             .unwrap_or(0);
-        let f = fs::File::create(&jsonl).map_err(io(&jsonl))?;
-        let mut w = BufWriter::new(f);
-        for fr in &run.frames {
-            if let Some(e) = &fr.estimates[chain] {
-                let obj = serde_json::json!({
-                    "t_mono_s": e.t_s,
-                    "frame": fr.index,
-                    "frame_id": "camera_base",
-                    "x_m": e.position_m[0], "y_m": e.position_m[1], "z_m": e.position_m[2],
-                    "cov_m2": e.covariance_m2,
-                    "rho_m": e.rho_m,
-                    "rho_measured_m": e.rho_measured_m,
-                    "azimuth_rad": e.azimuth_rad,
-                    "elevation_rad": e.elevation_rad,
-                    "hfov_rad": e.hfov_rad,
-                    "zoom_state": e.zoom_state,
-                    "score": e.score,
-                    "lock": "track",
-                });
-                writeln!(w, "{obj}").map_err(io(&jsonl))?;
-            }
-        }
-        w.flush().map_err(io(&jsonl))?;
+        let records: Vec<Record> = run
+            .frames
+            .iter()
+            .filter_map(|fr| {
+                let (e, pose) = (fr.estimates[chain].as_ref()?, fr.pose.as_ref()?);
+                Some(Record::new(
+                    &run.options.config.site,
+                    RecordInput {
+                        estimate: e,
+                        pose,
+                        frame_index: fr.index,
+                        mode: fr.mode,
+                        wall: crate::output::epoch_wall(e.t_s),
+                        reset_counter: fr.reset_counter,
+                    },
+                ))
+            })
+            .collect();
+        write_records(&jsonl, &records)?;
     }
     written.push(jsonl);
 

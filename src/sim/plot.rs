@@ -62,6 +62,17 @@ fn bounds(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Ranges for a plot area of `w`×`h` pixels that show both `xr` and `yr` at one scale (metres per
+/// pixel the same on both axes): the narrower range grows about its centre.
+fn equal_scale(xr: (f64, f64), yr: (f64, f64), w: f64, h: f64) -> ((f64, f64), (f64, f64)) {
+    let k = ((xr.1 - xr.0) / w).max((yr.1 - yr.0) / h);
+    let grow = |r: (f64, f64), px: f64| {
+        let (c, half) = (0.5 * (r.0 + r.1), 0.5 * k * px);
+        (c - half, c + half)
+    };
+    (grow(xr, w), grow(yr, h))
+}
+
 /// Draws the plots into `dir`; returns the files written.
 pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
     register_font();
@@ -72,7 +83,8 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
         .unwrap_or(0);
     let mut written = Vec::new();
 
-    // 1. Path: top view (x, y) and front view (y, z), truth against the output chain.
+    // 1. Path: top view (x, y) and front view (y, z), truth against the output chain, at one
+    // scale on both axes, with the camera at the origin.
     let p = dir.join("path.png");
     {
         let mut buf = vec![255u8; (W * H * 3) as usize];
@@ -94,8 +106,16 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
                     .filter_map(|f| f.estimates[out_chain].as_ref())
                     .map(|e| (e.position_m[ia], e.position_m[ib]))
                     .collect();
-                let xr = bounds(truth.iter().chain(est.iter()).map(|q| q.0));
-                let yr = bounds(truth.iter().chain(est.iter()).map(|q| q.1));
+                let xr = bounds(truth.iter().chain(est.iter()).map(|q| q.0).chain([0.0]));
+                let yr = bounds(truth.iter().chain(est.iter()).map(|q| q.1).chain([0.0]));
+                // The plot area inside the panel: its margins, label areas and caption.
+                let (pw, ph) = area.dim_in_pixel();
+                let (xr, yr) = equal_scale(
+                    xr,
+                    yr,
+                    pw as f64 - 2.0 * 15.0 - 55.0,
+                    ph as f64 - 2.0 * 15.0 - 40.0 - 30.0,
+                );
                 let mut chart = ChartBuilder::on(area)
                     .caption(
                         format!("{}: {} vs {}", run.scenario, lb, la),
@@ -117,6 +137,15 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
                     .map_err(|e| plot_err(&p)(e.to_string()))?
                     .label("truth")
                     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+                chart
+                    .draw_series(std::iter::once(TriangleMarker::new(
+                        (0.0, 0.0),
+                        7,
+                        RED.filled(),
+                    )))
+                    .map_err(|e| plot_err(&p)(e.to_string()))?
+                    .label("camera")
+                    .legend(|(x, y)| TriangleMarker::new((x + 10, y), 5, RED.filled()));
                 chart
                     .draw_series(est.iter().map(|&q| Circle::new(q, 2, PALETTE[5].filled())))
                     .map_err(|e| plot_err(&p)(e.to_string()))?
@@ -265,4 +294,22 @@ fn time_chart(
         root.present().map_err(|x| e(x.to_string()))?;
     }
     save(p, buf)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One scale on both axes: metres per pixel equal to 1e-12, both ranges still inside, each
+    /// centred where it was.
+    #[test]
+    fn equal_scale_gives_both_axes_one_scale() {
+        let (xr, yr) = equal_scale((8.0, 11.0), (-7.0, 7.0), 600.0, 700.0);
+        let (kx, ky) = ((xr.1 - xr.0) / 600.0, (yr.1 - yr.0) / 700.0);
+        assert!((kx - ky).abs() < 1e-12, "{kx} vs {ky}");
+        assert!(xr.0 <= 8.0 && xr.1 >= 11.0 && yr.0 <= -7.0 && yr.1 >= 7.0);
+        assert!((xr.0 + xr.1 - 19.0).abs() < 1e-12 && (yr.0 + yr.1).abs() < 1e-12);
+        // The wider range is kept as it was.
+        assert!((yr.1 - yr.0 - 14.0).abs() < 1e-12);
+    }
 }

@@ -3,8 +3,8 @@
 
 use super::runner::{FrameRecord, PtzRunStats, SimRun};
 use crate::control::Mode;
-use crate::detect::Stage;
 use crate::geometry;
+use crate::types::Provenance;
 use serde::Serialize;
 
 /// Errors of one processing chain against the truth.
@@ -81,6 +81,8 @@ pub struct Report {
     pub rows: Vec<RowReport>,
     pub timing: TimingReport,
     pub ptz: PtzRunStats,
+    /// What the pipeline ran with: the object `ptzloc run` logs as "pipeline ready …".
+    pub pipeline: crate::pipeline::PipelineSummary,
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -129,12 +131,14 @@ fn detection_report(
                     if let Some(raw) = f.unrefined_detection.filter(|_| unrefined) {
                         size_err_raw.push((raw.ellipse.a - d / 2.0).abs());
                     }
-                    if let Some(st) = f.stage.filter(|_| unrefined) {
-                        staged = true;
-                        match st {
-                            Stage::Refined => stages.refined += 1,
-                            Stage::Assisted => stages.assisted += 1,
-                            Stage::Cnn => stages.cnn_only += 1,
+                    let provenance = f.detection.map(|d| d.provenance);
+                    if let Some(p) = provenance.filter(|_| unrefined) {
+                        staged |= p != Provenance::Fit;
+                        match p {
+                            Provenance::Refined(_) => stages.refined += 1,
+                            Provenance::Assisted(_) => stages.assisted += 1,
+                            Provenance::Network => stages.cnn_only += 1,
+                            Provenance::Fit => {}
                         }
                     }
                 } else {
@@ -266,6 +270,7 @@ impl Report {
                 ptz_io_ms_max: run.ptz_io_wall_max_s * 1e3,
             },
             ptz: run.ptz.clone(),
+            pipeline: run.pipeline.clone(),
         }
     }
 

@@ -1,3 +1,4 @@
+// Size: the drone's body, arms, legs and LED ring with glow and occlusion: one model, drawn together.
 //! The quadrotor and its LED ring: geometry in the body frame, LED visibility (emission lobe and
 //! occlusion by legs, payload and body), per-pixel ray casting of the airframe over its small
 //! screen area, and the LED beads splatted as a saturating core plus glow.

@@ -1,3 +1,4 @@
+// Size: the three backdrops' geometry and shading with the sky and the horizon: one renderer's world, drawn together.
 //! The static world behind the robot: building facade with its arena net, indoor room with a glass
 //! ceiling, outdoor field with a far tree line (§IV's scenes), shaded procedurally per pixel.
 //!
@@ -96,6 +97,217 @@ pub(crate) struct World {
     roof: [(f32, f32); 4],
 }
 
+/// What stands in a scene besides the sky and the horizon, drawn from the scene's stream in a
+/// fixed order (the same seed gives the same scene).
+#[derive(Default)]
+struct Furniture {
+    trees: Vec<Tree>,
+    facade_patches: Vec<Patch>,
+    side_patches: Vec<Patch>,
+    floor_patches: Vec<Patch>,
+    dots: Vec<Dot>,
+}
+
+impl Furniture {
+    /// Trees before a building, shop signs and banners on its facade.
+    fn building(&mut self, cfg: &SceneConfig, rng: &mut ChaCha8Rng, night: bool) {
+        let green_sign: C3 = [30.0, 150.0, 70.0];
+        let neutral_sign: C3 = [150.0, 40.0, 35.0];
+        let sign_rgb = if cfg.distractors {
+            green_sign
+        } else {
+            neutral_sign
+        };
+        let (trees, facade_patches) = (&mut self.trees, &mut self.facade_patches);
+        for _ in 0..7 {
+            let y = rng.gen_range(-26.0..26.0);
+            let r = rng.gen_range(1.2..2.6);
+            trees.push(Tree {
+                y,
+                crown_z: GROUND_Z + rng.gen_range(2.2..4.0) + r,
+                r,
+                salt: rng.gen(),
+            });
+        }
+        // Shop signs on the ground floor and a couple of banners higher up.
+        for i in 0..6 {
+            let y = rng.gen_range(-28.0..25.0);
+            let high = i >= 4;
+            let z0 = if high {
+                GROUND_Z + 3.4 * rng.gen_range(1..4) as f32 + 2.9
+            } else {
+                GROUND_Z + 2.55
+            };
+            let wdt = rng.gen_range(1.5..3.5);
+            facade_patches.push(Patch {
+                a0: y,
+                a1: y + wdt,
+                b0: z0,
+                b1: z0 + rng.gen_range(0.4..0.8),
+                rgb: if i % 2 == 0 {
+                    sign_rgb
+                } else {
+                    [40.0, 70.0, 140.0]
+                },
+                glow: if night { 0.35 } else { 0.0 },
+                salt: rng.gen(),
+            });
+        }
+    }
+
+    /// A room: shelving, a whiteboard, the EXIT sign, cabinets, a screen, floor clutter, standby
+    /// LEDs.
+    fn indoor(&mut self, cfg: &SceneConfig, rng: &mut ChaCha8Rng) {
+        let (facade_patches, side_patches) = (&mut self.facade_patches, &mut self.side_patches);
+        let (floor_patches, dots) = (&mut self.floor_patches, &mut self.dots);
+        // Far wall (y, z): shelving boxes, a whiteboard, the door and its EXIT sign.
+        for i in 0..18 {
+            let col = i % 6;
+            let row = i / 6;
+            let y0 = -2.7 + col as f32 * 0.55 + rng.gen_range(0.0..0.08);
+            let z0 = ROOM_Z.0 + 0.05 + row as f32 * 0.6;
+            let palette: [C3; 4] = [
+                [120.0, 95.0, 65.0],
+                [60.0, 70.0, 95.0],
+                [90.0, 90.0, 92.0],
+                if cfg.distractors {
+                    [40.0, 110.0, 55.0]
+                } else {
+                    [110.0, 60.0, 50.0]
+                },
+            ];
+            facade_patches.push(Patch {
+                a0: y0,
+                a1: y0 + rng.gen_range(0.3..0.5),
+                b0: z0,
+                b1: z0 + rng.gen_range(0.25..0.5),
+                rgb: palette[rng.gen_range(0..4)],
+                glow: 0.0,
+                salt: rng.gen(),
+            });
+        }
+        // Whiteboard.
+        facade_patches.push(Patch {
+            a0: -2.2,
+            a1: 0.2,
+            b0: 2.0,
+            b1: 3.1,
+            rgb: [150.0, 152.0, 150.0],
+            glow: 0.0,
+            salt: 7,
+        });
+        // EXIT sign above the door: green and self-lit, the classic dark-scene distractor.
+        let exit_rgb = if cfg.distractors {
+            [40.0, 220.0, 90.0]
+        } else {
+            [220.0, 40.0, 40.0]
+        };
+        facade_patches.push(Patch {
+            a0: 1.35,
+            a1: 2.05,
+            b0: 2.0,
+            b1: 2.25,
+            rgb: exit_rgb,
+            glow: 1.0,
+            salt: 0xE717,
+        });
+        // Side walls (x, z): cabinets, a poster, the screen.
+        side_patches.push(Patch {
+            a0: 0.6,
+            a1: 2.0,
+            b0: ROOM_Z.0,
+            b1: 1.5,
+            rgb: [75.0, 78.0, 82.0],
+            glow: 0.0,
+            salt: 2, // even: left wall (y = +3)
+        });
+        side_patches.push(Patch {
+            a0: 2.4,
+            a1: 3.6,
+            b0: 0.9,
+            b1: 1.6,
+            rgb: [50.0, 75.0, 120.0],
+            glow: 1.0, // the screen
+            salt: 4,
+        });
+        side_patches.push(Patch {
+            a0: 1.0,
+            a1: 2.6,
+            b0: ROOM_Z.0,
+            b1: 0.6,
+            rgb: [60.0, 60.0, 64.0],
+            glow: 0.0,
+            salt: 3, // odd: right wall (y = −3)
+        });
+        side_patches.push(Patch {
+            a0: 3.2,
+            a1: 4.0,
+            b0: 1.3,
+            b1: 2.3,
+            rgb: if cfg.distractors {
+                [60.0, 140.0, 70.0]
+            } else {
+                [150.0, 120.0, 60.0]
+            },
+            glow: 0.0,
+            salt: 5,
+        });
+        // Floor clutter (x, y): mats, cases, cables.
+        for _ in 0..6 {
+            let x0 = rng.gen_range(0.3..5.0);
+            let y0 = rng.gen_range(-2.8..2.4);
+            floor_patches.push(Patch {
+                a0: x0,
+                a1: x0 + rng.gen_range(0.3..1.0),
+                b0: y0,
+                b1: y0 + rng.gen_range(0.2..0.6),
+                rgb: [
+                    rng.gen_range(30.0..90.0),
+                    rng.gen_range(30.0..80.0),
+                    rng.gen_range(30.0..90.0),
+                ],
+                glow: 0.0,
+                salt: rng.gen(),
+            });
+        }
+        // Standby LEDs: far wall (salt-free, a = y, b = z) — green ones are hard cases.
+        for i in 0..7 {
+            let green = cfg.distractors && i % 2 == 0;
+            dots.push(Dot {
+                a: rng.gen_range(-2.6..0.6),
+                b: rng.gen_range(0.0..1.7),
+                rgb: if green {
+                    [40.0, 255.0, 70.0]
+                } else {
+                    [255.0, 50.0, 30.0]
+                },
+            });
+        }
+    }
+
+    /// A square outdoors: patches of grass and paving.
+    fn outdoor(&mut self, cfg: &SceneConfig, rng: &mut ChaCha8Rng) {
+        let floor_patches = &mut self.floor_patches;
+        for _ in 0..3 {
+            let x0 = rng.gen_range(15.0..45.0);
+            let y0 = rng.gen_range(-25.0..25.0);
+            floor_patches.push(Patch {
+                a0: x0,
+                a1: x0 + rng.gen_range(1.5..4.0),
+                b0: y0,
+                b1: y0 + rng.gen_range(1.5..3.0),
+                rgb: if cfg.distractors {
+                    [40.0, 120.0, 50.0]
+                } else {
+                    [110.0, 105.0, 95.0]
+                },
+                glow: 0.0,
+                salt: rng.gen(),
+            });
+        }
+    }
+}
+
 const HORIZON_BINS: usize = 720;
 
 impl World {
@@ -106,203 +318,13 @@ impl World {
             Lighting::Dark => (0.035, true),
         };
         let salt: u32 = rng.gen();
-        let green_sign: C3 = [30.0, 150.0, 70.0];
-        let neutral_sign: C3 = [150.0, 40.0, 35.0];
-        let sign_rgb = if cfg.distractors {
-            green_sign
-        } else {
-            neutral_sign
-        };
-
-        let mut trees = Vec::new();
-        let mut facade_patches = Vec::new();
-        let mut side_patches = Vec::new();
-        let mut floor_patches = Vec::new();
-        let mut dots = Vec::new();
+        let mut f = Furniture::default();
         match cfg.backdrop {
-            Backdrop::Building => {
-                for _ in 0..7 {
-                    let y = rng.gen_range(-26.0..26.0);
-                    let r = rng.gen_range(1.2..2.6);
-                    trees.push(Tree {
-                        y,
-                        crown_z: GROUND_Z + rng.gen_range(2.2..4.0) + r,
-                        r,
-                        salt: rng.gen(),
-                    });
-                }
-                // Shop signs on the ground floor and a couple of banners higher up.
-                for i in 0..6 {
-                    let y = rng.gen_range(-28.0..25.0);
-                    let high = i >= 4;
-                    let z0 = if high {
-                        GROUND_Z + 3.4 * rng.gen_range(1..4) as f32 + 2.9
-                    } else {
-                        GROUND_Z + 2.55
-                    };
-                    let wdt = rng.gen_range(1.5..3.5);
-                    facade_patches.push(Patch {
-                        a0: y,
-                        a1: y + wdt,
-                        b0: z0,
-                        b1: z0 + rng.gen_range(0.4..0.8),
-                        rgb: if i % 2 == 0 {
-                            sign_rgb
-                        } else {
-                            [40.0, 70.0, 140.0]
-                        },
-                        glow: if night { 0.35 } else { 0.0 },
-                        salt: rng.gen(),
-                    });
-                }
-            }
-            Backdrop::Indoor => {
-                // Far wall (y, z): shelving boxes, a whiteboard, the door and its EXIT sign.
-                for i in 0..18 {
-                    let col = i % 6;
-                    let row = i / 6;
-                    let y0 = -2.7 + col as f32 * 0.55 + rng.gen_range(0.0..0.08);
-                    let z0 = ROOM_Z.0 + 0.05 + row as f32 * 0.6;
-                    let palette: [C3; 4] = [
-                        [120.0, 95.0, 65.0],
-                        [60.0, 70.0, 95.0],
-                        [90.0, 90.0, 92.0],
-                        if cfg.distractors {
-                            [40.0, 110.0, 55.0]
-                        } else {
-                            [110.0, 60.0, 50.0]
-                        },
-                    ];
-                    facade_patches.push(Patch {
-                        a0: y0,
-                        a1: y0 + rng.gen_range(0.3..0.5),
-                        b0: z0,
-                        b1: z0 + rng.gen_range(0.25..0.5),
-                        rgb: palette[rng.gen_range(0..4)],
-                        glow: 0.0,
-                        salt: rng.gen(),
-                    });
-                }
-                // Whiteboard.
-                facade_patches.push(Patch {
-                    a0: -2.2,
-                    a1: 0.2,
-                    b0: 2.0,
-                    b1: 3.1,
-                    rgb: [150.0, 152.0, 150.0],
-                    glow: 0.0,
-                    salt: 7,
-                });
-                // EXIT sign above the door: green and self-lit, the classic dark-scene distractor.
-                let exit_rgb = if cfg.distractors {
-                    [40.0, 220.0, 90.0]
-                } else {
-                    [220.0, 40.0, 40.0]
-                };
-                facade_patches.push(Patch {
-                    a0: 1.35,
-                    a1: 2.05,
-                    b0: 2.0,
-                    b1: 2.25,
-                    rgb: exit_rgb,
-                    glow: 1.0,
-                    salt: 0xE717,
-                });
-                // Side walls (x, z): cabinets, a poster, the screen.
-                side_patches.push(Patch {
-                    a0: 0.6,
-                    a1: 2.0,
-                    b0: ROOM_Z.0,
-                    b1: 1.5,
-                    rgb: [75.0, 78.0, 82.0],
-                    glow: 0.0,
-                    salt: 2, // even: left wall (y = +3)
-                });
-                side_patches.push(Patch {
-                    a0: 2.4,
-                    a1: 3.6,
-                    b0: 0.9,
-                    b1: 1.6,
-                    rgb: [50.0, 75.0, 120.0],
-                    glow: 1.0, // the screen
-                    salt: 4,
-                });
-                side_patches.push(Patch {
-                    a0: 1.0,
-                    a1: 2.6,
-                    b0: ROOM_Z.0,
-                    b1: 0.6,
-                    rgb: [60.0, 60.0, 64.0],
-                    glow: 0.0,
-                    salt: 3, // odd: right wall (y = −3)
-                });
-                side_patches.push(Patch {
-                    a0: 3.2,
-                    a1: 4.0,
-                    b0: 1.3,
-                    b1: 2.3,
-                    rgb: if cfg.distractors {
-                        [60.0, 140.0, 70.0]
-                    } else {
-                        [150.0, 120.0, 60.0]
-                    },
-                    glow: 0.0,
-                    salt: 5,
-                });
-                // Floor clutter (x, y): mats, cases, cables.
-                for _ in 0..6 {
-                    let x0 = rng.gen_range(0.3..5.0);
-                    let y0 = rng.gen_range(-2.8..2.4);
-                    floor_patches.push(Patch {
-                        a0: x0,
-                        a1: x0 + rng.gen_range(0.3..1.0),
-                        b0: y0,
-                        b1: y0 + rng.gen_range(0.2..0.6),
-                        rgb: [
-                            rng.gen_range(30.0..90.0),
-                            rng.gen_range(30.0..80.0),
-                            rng.gen_range(30.0..90.0),
-                        ],
-                        glow: 0.0,
-                        salt: rng.gen(),
-                    });
-                }
-                // Standby LEDs: far wall (salt-free, a = y, b = z) — green ones are hard cases.
-                for i in 0..7 {
-                    let green = cfg.distractors && i % 2 == 0;
-                    dots.push(Dot {
-                        a: rng.gen_range(-2.6..0.6),
-                        b: rng.gen_range(0.0..1.7),
-                        rgb: if green {
-                            [40.0, 255.0, 70.0]
-                        } else {
-                            [255.0, 50.0, 30.0]
-                        },
-                    });
-                }
-            }
-            Backdrop::Outdoor => {
-                for _ in 0..3 {
-                    let x0 = rng.gen_range(15.0..45.0);
-                    let y0 = rng.gen_range(-25.0..25.0);
-                    floor_patches.push(Patch {
-                        a0: x0,
-                        a1: x0 + rng.gen_range(1.5..4.0),
-                        b0: y0,
-                        b1: y0 + rng.gen_range(1.5..3.0),
-                        rgb: if cfg.distractors {
-                            [40.0, 120.0, 50.0]
-                        } else {
-                            [110.0, 105.0, 95.0]
-                        },
-                        glow: 0.0,
-                        salt: rng.gen(),
-                    });
-                }
-            }
+            Backdrop::Building => f.building(cfg, rng, night),
+            Backdrop::Indoor => f.indoor(cfg, rng),
+            Backdrop::Outdoor => f.outdoor(cfg, rng),
         }
-
-        let skyline = (0..40).map(|_| rng.gen_range(6.0..30.0)).collect();
+        let skyline: Vec<f32> = (0..40).map(|_| rng.gen_range(6.0..30.0)).collect();
         let mut horizon = Vec::with_capacity(HORIZON_BINS);
         let mut dist: f32 = rng.gen_range(60.0..150.0);
         let mut height: f32 = 12.0;
@@ -333,11 +355,11 @@ impl World {
             night,
             salt,
             sun: [ce * ca, ce * sa, se],
-            trees,
-            facade_patches,
-            side_patches,
-            floor_patches,
-            dots,
+            trees: f.trees,
+            facade_patches: f.facade_patches,
+            side_patches: f.side_patches,
+            floor_patches: f.floor_patches,
+            dots: f.dots,
             skyline,
             horizon,
             roof: [

@@ -6,6 +6,23 @@
 //! a Python subprocess (the `onnxruntime` wheel that `models/train` pins) on the same input
 //! tensor, one thread, so the two runtimes are compared on the same file and the same bytes.
 
+pub mod insn;
+pub mod ptz;
+
+/// The models `ptzloc bench` times without `--model`: the installed fp32 network and, beside it,
+/// its int8 twin when present; None when no model is installed.
+pub fn default_models() -> Option<Vec<std::path::PathBuf>> {
+    let fp32 = crate::detect::cnn::default_model_paths()
+        .into_iter()
+        .find(|p| p.is_file())?;
+    let int8 = fp32.with_extension("int8.onnx");
+    let mut v = vec![fp32];
+    if int8.is_file() {
+        v.push(int8);
+    }
+    Some(v)
+}
+
 use crate::control::{roi_around, sliding_windows, ControllerParams};
 use crate::detect::cnn::{plan_for_cpu, CnnDetector, CnnParams, Layout, Rewrite};
 use crate::detect::refine::refine_ellipse;
@@ -177,19 +194,15 @@ fn time_it(n: usize, warmup: usize, mut f: impl FnMut()) -> Timing {
 /// Frames and ROIs from a short closed-loop run on the s-path with the CNN driving.
 fn sample_rois(o: &BenchOptions) -> Result<(Vec<RgbImage>, Vec<RgbImage>, Timing), BenchError> {
     let scenario = Scenario::builtin("s-path", o.seed).map_err(SimError::from)?;
-    let cnn = CnnParams {
-        model: o.models.first().cloned(),
-        ..CnnParams::default()
-    };
-    let so = SimOptions {
+    let mut so = SimOptions {
         seed: o.seed,
         frames: Some(o.frames),
         detector: DetectorChoice::Cnn,
         output_filter: RangeFilter::ApfEccentric,
-        cnn,
         keep_frames: true,
         ..SimOptions::default()
     };
+    so.config.detect.cnn.model = o.models.first().cloned();
     let run = runner::run(&scenario, &so, |_, _| {})?;
     let per_frame: Vec<f64> = run
         .frames
@@ -476,7 +489,7 @@ pub fn run(o: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<BenchRepo
     let search_full_frame = time_it(reps, 1, || {
         let f = &frames[k % frames.len()];
         k += 1;
-        let _ = runner::detect_in_rois(&mut det, f, &windows);
+        let _ = crate::pipeline::search::detect_in_rois(&mut det, f, &windows);
     });
     // Is one batched run of the windows faster than one run per window?
     let crops: Vec<_> = windows

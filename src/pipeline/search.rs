@@ -1,0 +1,416 @@
+//! Where the detector runs on a frame and which of its answers count: the best answer over the
+//! ROIs the controller planned, the second look at a search's find, the look where the
+//! detector's proposal points, and the two gates on answers no LED pixels confirm.
+
+use crate::control::{sliding_windows, ControlError, Controller, ControllerParams};
+use crate::detect::Detector;
+use crate::ptz::ZoomTable;
+use crate::types::{Detection, PtzPose, RgbImage, Roi};
+
+/// The marker in a whole image, as `ptzloc detect` looks: an image of at most `p.roi_px` a side
+/// is one ROI; a larger one is searched as the appliance searches a frame (the sliding windows,
+/// then the second look, or the look where the detector's proposal points).
+pub fn search_image(
+    det: &mut dyn Detector,
+    image: &RgbImage,
+    p: &ControllerParams,
+) -> Result<Option<Detection>, ControlError> {
+    let (w, h) = image.dimensions();
+    if w <= p.roi_px && h <= p.roi_px {
+        return Ok(detect_in_rois(det, image, &[Roi { x: 0, y: 0, w, h }]));
+    }
+    let rois = sliding_windows(w, h, p.roi_px, p.window_overlap_px);
+    let c = Controller::new(*p, ZoomTable::paper(), w, h)?;
+    Ok(detect_with_second_look(det, image, &rois, &c, None))
+}
+
+/// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
+pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) -> Option<Detection> {
+    best_in_rois(det, image, rois, &|_| true)
+}
+
+/// [`detect_in_rois`], then, when the search's windows found the marker, a second look in the
+/// ROI [`Controller::second_look`] gives (kept when it finds the marker there too). When they
+/// found nothing, the detector's [`Detector::propose`] over the whole frame names where to look,
+/// and the detector itself must find the marker in that ROI ([`Controller::look_at`]): a flat
+/// ring at zoom 0 is ~1 px thick in a window's network input, and a few times that in its own.
+/// An answer no LED pixels confirm ([`Detection::confirmed`]) does not count while searching
+/// with `acquire_needs_fit` and a detector that [`confirms`](Detector::confirms), nor while
+/// tracking at `pose` when its size is off the track's ([`Controller::size_plausible`]).
+pub fn detect_with_second_look(
+    det: &mut dyn Detector,
+    image: &RgbImage,
+    rois: &[Roi],
+    controller: &Controller,
+    pose: Option<&PtzPose>,
+) -> Option<Detection> {
+    // Several ROIs: the search's windows (also while tracking, when the marker's predicted
+    // direction falls outside the frame).
+    let searching = rois.len() >= 2;
+    let needs_fit = searching && controller.params().acquire_needs_fit && det.confirms();
+    // Tracking: an answer no LED pixels confirm must have about the size the track expects.
+    let keep = |d: &Detection| {
+        d.confirmed()
+            || (!needs_fit
+                && pose.is_none_or(|p| controller.size_plausible(d.ellipse.diameter(), p)))
+    };
+    let Some(first) = best_in_rois(det, image, rois, &keep) else {
+        if !searching {
+            return None;
+        }
+        let roi = controller.look_at(&det.propose(image)?)?;
+        return best_in_rois(det, image, &[roi], &keep);
+    };
+    match controller.second_look(&first, rois) {
+        Some(roi) => best_in_rois(det, image, &[roi], &keep).or(Some(first)),
+        None => Some(first),
+    }
+}
+
+/// The best-scoring answer over `rois` that `keep` accepts (given in frame pixels).
+fn best_in_rois(
+    det: &mut dyn Detector,
+    image: &RgbImage,
+    rois: &[Roi],
+    keep: &dyn Fn(&Detection) -> bool,
+) -> Option<Detection> {
+    let mut best: Option<Detection> = None;
+    for roi in rois {
+        let crop = roi.crop(image);
+        let Some(d) = det.detect(&crop) else {
+            continue;
+        };
+        let d = d.translated(roi.x as f64, roi.y as f64);
+        if keep(&d) && best.is_none_or(|b| d.score > b.score) {
+            best = Some(d);
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::types::{Ellipse, NetworkEllipse, Provenance};
+
+    /// Sees a "ring" (the one white pixel of the image) only in crops at most `max_side` px wide,
+    /// as the network sees a flat far ring only in a small ROI; proposes `proposal`.
+    struct Narrow {
+        max_side: u32,
+        proposal: Option<(f64, f64)>,
+    }
+
+    fn at(u: f64, v: f64) -> Detection {
+        Detection::fitted(
+            Ellipse {
+                u,
+                v,
+                a: 16.0,
+                b: 4.0,
+                phi: 0.0,
+            },
+            0.9,
+        )
+    }
+
+    /// Where a test detector's ellipse came from, as the CNN would say it.
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    enum Stage {
+        Refined,
+        Assisted,
+        Cnn,
+    }
+
+    fn with_stage(mut d: Detection, stage: Stage) -> Detection {
+        let network = NetworkEllipse {
+            ellipse: d.ellipse,
+            size_sigma_rel: 0.1,
+            centre_sigma_px: 6.0,
+        };
+        d.provenance = match stage {
+            Stage::Refined => Provenance::Refined(network),
+            Stage::Assisted => Provenance::Assisted(network),
+            Stage::Cnn => Provenance::Network,
+        };
+        d
+    }
+
+    fn stage_of(d: &Detection) -> Option<Stage> {
+        match d.provenance {
+            Provenance::Refined(_) => Some(Stage::Refined),
+            Provenance::Assisted(_) => Some(Stage::Assisted),
+            Provenance::Network => Some(Stage::Cnn),
+            Provenance::Fit => None,
+        }
+    }
+
+    /// The "ring" at the image's one white pixel.
+    fn white(roi: &RgbImage) -> Option<Detection> {
+        let (x, y, _) = roi.enumerate_pixels().find(|(_, _, p)| p.0[0] == 255)?;
+        Some(at(x as f64, y as f64))
+    }
+
+    impl Detector for Narrow {
+        fn name(&self) -> &'static str {
+            "narrow"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            if roi.width() > self.max_side {
+                return None;
+            }
+            white(roi)
+        }
+        fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {
+            self.proposal.map(|(u, v)| at(u, v))
+        }
+    }
+
+    fn frame() -> RgbImage {
+        let mut img = RgbImage::new(1920, 1080);
+        img.put_pixel(1000, 500, image::Rgb([255, 255, 255]));
+        img
+    }
+
+    #[test]
+    fn a_proposal_is_looked_at_and_only_the_detector_decides() {
+        let c =
+            Controller::new(ControllerParams::default(), ZoomTable::paper(), 1920, 1080).unwrap();
+        let img = frame();
+        let pose = PtzPose {
+            pan_rad: 0.0,
+            tilt_rad: 0.3,
+            zoom_state: 0,
+            zoom_pos: 0.0,
+        };
+        let windows = c.plan(0.0, &pose);
+        assert!(windows.len() > 1, "searching");
+        // The windows (448 px) miss it; the proposal, 3 px off, leads to it: the answer is the
+        // detector's own, in frame pixels (within 0.5 px), not the proposal's.
+        let mut d = Narrow {
+            max_side: 300,
+            proposal: Some((1003.0, 498.0)),
+        };
+        let found = detect_with_second_look(&mut d, &img, &windows, &c, None).expect("found");
+        assert!(
+            (found.ellipse.u - 1000.0).abs() < 0.5 && (found.ellipse.v - 500.0).abs() < 0.5,
+            "{:?}",
+            found.ellipse
+        );
+        // No proposal, or a detector that sees nothing where it points: nothing.
+        d.proposal = None;
+        assert!(detect_with_second_look(&mut d, &img, &windows, &c, None).is_none());
+        let mut blind = Narrow {
+            max_side: 0,
+            proposal: Some((1000.0, 500.0)),
+        };
+        assert!(detect_with_second_look(&mut blind, &img, &windows, &c, None).is_none());
+        // Tracking (one ROI) asks for no proposal.
+        let mut d = Narrow {
+            max_side: 300,
+            proposal: Some((1000.0, 500.0)),
+        };
+        let track = [Roi {
+            x: 800,
+            y: 300,
+            w: 448,
+            h: 448,
+        }];
+        assert!(detect_with_second_look(&mut d, &img, &track, &c, None).is_none());
+    }
+
+    /// Answers every ROI with a ring of semi-major axis `a` at the image's white pixel, from
+    /// `stage`; `confirming` as [`Detector::confirms`].
+    struct Staged {
+        a: f64,
+        stage: Stage,
+        confirming: bool,
+    }
+
+    impl Detector for Staged {
+        fn name(&self) -> &'static str {
+            "staged"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            let mut d = white(roi)?;
+            d.ellipse.a = self.a;
+            Some(with_stage(d, self.stage))
+        }
+        fn confirms(&self) -> bool {
+            self.confirming
+        }
+    }
+
+    /// Confirmed in the search's 448-px windows, CNN-only in smaller ROIs (`small`) or nowhere
+    /// but in them (`!in_windows`); proposes the white pixel.
+    struct Split {
+        small: Stage,
+        in_windows: bool,
+    }
+
+    impl Detector for Split {
+        fn name(&self) -> &'static str {
+            "split"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            let window = roi.width() >= 448;
+            if window && !self.in_windows {
+                return None;
+            }
+            let stage = if window { Stage::Refined } else { self.small };
+            Some(with_stage(white(roi)?, stage))
+        }
+        fn confirms(&self) -> bool {
+            true
+        }
+        fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {
+            Some(at(1000.0, 500.0))
+        }
+    }
+
+    #[test]
+    fn the_second_look_and_the_proposal_need_a_confirmed_answer_too() {
+        let img = frame();
+        let pose = pose_at_zoom(0.0);
+        let c =
+            Controller::new(ControllerParams::default(), ZoomTable::paper(), 1920, 1080).unwrap();
+        let windows = c.plan(0.0, &pose);
+        // The second look (a 16-px ring asks for a smaller ROI) answers CNN-only: the window's
+        // confirmed answer stands; confirmed there too, the second look's is taken.
+        for (small, want) in [
+            (Stage::Cnn, Stage::Refined),
+            (Stage::Assisted, Stage::Assisted),
+        ] {
+            let mut d = Split {
+                small,
+                in_windows: true,
+            };
+            let f = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
+            assert_eq!(
+                f.and_then(|f| stage_of(&f)),
+                Some(want),
+                "second look {small:?}"
+            );
+        }
+        // The windows see nothing; the proposal's ROI answers CNN-only: no lock.
+        for (small, found) in [(Stage::Cnn, false), (Stage::Refined, true)] {
+            let mut d = Split {
+                small,
+                in_windows: false,
+            };
+            let f = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
+            assert_eq!(f.is_some(), found, "proposal {small:?}");
+        }
+    }
+
+    fn pose_at_zoom(zoom_pos: f64) -> PtzPose {
+        PtzPose {
+            pan_rad: 0.0,
+            tilt_rad: 0.3,
+            zoom_state: zoom_pos.round() as u8,
+            zoom_pos,
+        }
+    }
+
+    #[test]
+    fn a_search_locks_only_on_what_the_led_pixels_confirm() {
+        let img = frame();
+        let pose = pose_at_zoom(0.0);
+        for needs_fit in [true, false] {
+            let p = ControllerParams {
+                acquire_needs_fit: needs_fit,
+                ..ControllerParams::default()
+            };
+            let c = Controller::new(p, ZoomTable::paper(), 1920, 1080).unwrap();
+            let windows = c.plan(0.0, &pose);
+            assert!(windows.len() > 1, "searching");
+            let mut cnn = Staged {
+                a: 16.0,
+                stage: Stage::Cnn,
+                confirming: true,
+            };
+            let found = detect_with_second_look(&mut cnn, &img, &windows, &c, Some(&pose));
+            assert_eq!(
+                found.is_some(),
+                !needs_fit,
+                "CNN alone, acquire_needs_fit {needs_fit}"
+            );
+            // A detector that does not check its answers (the CNN with --no-refine) still locks.
+            cnn.confirming = false;
+            let found = detect_with_second_look(&mut cnn, &img, &windows, &c, Some(&pose));
+            assert!(
+                found.is_some(),
+                "unconfirming, acquire_needs_fit {needs_fit}"
+            );
+            for stage in [Stage::Refined, Stage::Assisted] {
+                let mut d = Staged {
+                    a: 16.0,
+                    stage,
+                    confirming: true,
+                };
+                let found = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
+                assert!(
+                    found.is_some_and(|f| stage_of(&f) == Some(stage)),
+                    "{stage:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_track_drops_a_cnn_answer_whose_size_jumps() {
+        let img = frame();
+        let mut c =
+            Controller::new(ControllerParams::default(), ZoomTable::paper(), 1920, 1080).unwrap();
+        let k = c.params().track_size_jump;
+        let pose0 = pose_at_zoom(0.0);
+        let mut last = at(1000.0, 500.0);
+        last.ellipse.a = 20.0;
+        c.update(0.0, Some(&last), &pose0, 0.08);
+        let track = c.plan(0.08, &pose0);
+        assert_eq!(track.len(), 1, "tracking");
+        let kept = |c: &Controller, a: f64, stage: Stage, pose: &PtzPose| {
+            let mut d = Staged {
+                a,
+                stage,
+                confirming: true,
+            };
+            detect_with_second_look(&mut d, &img, &track, c, Some(pose)).is_some()
+        };
+        // Same zoom: within the factor k of a = 20 px, kept; 5 % outside it, dropped.
+        for (a, want) in [
+            (20.0 * k * 0.95, true),
+            (20.0 / k / 0.95, true),
+            (20.0 * k * 1.05, false),
+            (20.0 / k * 0.95, false),
+        ] {
+            assert_eq!(kept(&c, a, Stage::Cnn, &pose0), want, "a {a}");
+            // A fit on the LED pixels is never dropped for its size.
+            assert!(kept(&c, a, Stage::Refined, &pose0), "refined a {a}");
+        }
+        // One zoom state in: the expected size scales by the fields of view.
+        let pose1 = pose_at_zoom(1.0);
+        let z = ZoomTable::paper();
+        let scale = (0.5 * z.hfov_at(0.0)).tan() / (0.5 * z.hfov_at(1.0)).tan();
+        assert!(
+            scale > 1.1,
+            "the zoom table's first step magnifies ({scale})"
+        );
+        let e = c.expected_diameter(&pose1).expect("tracking");
+        assert!((e - 40.0 * scale).abs() < 1e-9, "expected {e}");
+        assert!(kept(&c, 20.0 * scale * k * 0.95, Stage::Cnn, &pose1));
+        assert!(!kept(&c, 20.0 * scale * k * 1.05, Stage::Cnn, &pose1));
+        // Off: any size.
+        let mut off = Controller::new(
+            ControllerParams {
+                track_size_jump: 0.0,
+                ..ControllerParams::default()
+            },
+            ZoomTable::paper(),
+            1920,
+            1080,
+        )
+        .unwrap();
+        off.update(0.0, Some(&last), &pose0, 0.08);
+        assert!(kept(&off, 20.0 * k * 3.0, Stage::Cnn, &pose0));
+    }
+}
