@@ -41,7 +41,8 @@ enum Command {
     /// The appliance service: capture → detect → control → estimate → outputs, with systemd
     /// notifications and watchdog; stops cleanly on SIGTERM/SIGINT.
     Run(service::RunArgs),
-    /// Validate a configuration file and print what it resolves to (units in SI, paths absolute).
+    /// Validate a configuration file and print it back as complete input TOML (every key, the
+    /// defaults included); --json prints the resolved values (SI units, absolute paths).
     CheckConfig(service::CheckConfigArgs),
     /// Open a V4L2 capture device the way `run` does, grab frames, print the negotiated format and
     /// the mean RGB of vertical bars (colour bars from a generator show wrong colours at once);

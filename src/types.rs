@@ -238,7 +238,7 @@ impl std::fmt::Display for StageId {
 }
 
 /// Pose of the PTZ head: pan ψ0 (positive left, about +z), tilt ε0 (positive up), zoom state.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct PtzPose {
     pub pan_rad: f64,
     pub tilt_rad: f64,

@@ -6,7 +6,25 @@ use util::*;
 
 #[test]
 fn help_on_every_command() {
-    for args in [&["--help"][..], &["sim", "--help"], &["detect", "--help"]] {
+    let commands: [&[&str]; 14] = [
+        &[],
+        &["sim"],
+        &["detect"],
+        &["synth"],
+        &["bench"],
+        &["emulate-camera"],
+        &["ptz"],
+        &["ptz", "query"],
+        &["ptz", "move"],
+        &["ptz", "zoom"],
+        &["ptz", "stop"],
+        &["run"],
+        &["check-config"],
+        &["capture-check"],
+    ];
+    for command in commands {
+        let args: Vec<&str> = command.iter().copied().chain(["--help"]).collect();
+        let args = args.as_slice();
         let o = ptzloc(args);
         assert!(o.status.success(), "{args:?}: {}", stderr(&o));
         assert!(stdout(&o).contains("Usage"), "{args:?}");
@@ -139,4 +157,168 @@ fn bad_configuration_exits_78_naming_file_line_and_key() {
     ]);
     assert_eq!(o.status.code(), Some(78));
     assert!(stderr(&o).contains("/nonexistent/site.toml"));
+}
+
+/// `ptzloc emulate-camera`, killed on drop; its URL is the first line it prints.
+struct Emulated(std::process::Child, String);
+
+impl Emulated {
+    fn start(protocol: &str) -> Self {
+        use std::io::BufRead;
+        let mut child = ptzloc_command()
+            .args(["emulate-camera", "--protocol", protocol])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("start the emulator");
+        let mut line = String::new();
+        std::io::BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        Emulated(child, line.trim().to_string())
+    }
+}
+
+impl Drop for Emulated {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn ptz_tool_waits_clamps_aloud_and_prints_no_negative_zero() {
+    let emu = Emulated::start("panasonic");
+    let url = emu.1.as_str();
+    // A fresh head stands at zero: "0.00", not "-0.00".
+    let o = ptzloc(&["ptz", "--camera", url, "query"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stdout(&o).starts_with("pan 0.00° tilt 0.00°"),
+        "{}",
+        stdout(&o)
+    );
+    // 200° is beyond the AW-HE40's ±175°: said, clamped, and --wait prints where the head got to.
+    let o = ptzloc(&["ptz", "--camera", url, "move", "200", "10", "--wait"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("pan 200.00° is beyond"),
+        "{}",
+        stderr(&o)
+    );
+    let reached = stdout(&o);
+    let pan: f64 = reached
+        .split("pan ")
+        .nth(1)
+        .and_then(|r| r.split('°').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no pan in {reached:?}"));
+    assert!((pan - 175.0).abs() <= 0.2, "{reached}");
+    assert!(
+        reached.contains("tilt 10.0") || reached.contains("tilt 9.9"),
+        "{reached}"
+    );
+    let o = ptzloc(&["ptz", "--camera", url, "zoom", "3", "--wait"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("(state 3)"), "{}", stdout(&o));
+    // A wait that cannot be met in time fails, naming the last pose.
+    let o = ptzloc(&[
+        "ptz",
+        "--camera",
+        url,
+        "move",
+        "-170",
+        "0",
+        "--wait",
+        "--wait-timeout",
+        "0.3",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("did not get there"), "{}", stderr(&o));
+}
+
+#[test]
+fn ptz_tool_bounds_its_numbers() {
+    for (args, needle) in [
+        (&["--timeout", "1e30", "query"][..], "--timeout"),
+        (&["--timeout", "nan", "query"], "--timeout"),
+        (
+            &["--zoom-states", "18446744073709551615", "query"],
+            "--zoom-states",
+        ),
+        (&["--zoom-states", "100000000", "query"], "--zoom-states"),
+    ] {
+        let mut all = vec!["ptz", "--camera", "panasonic://127.0.0.1:9"];
+        all.extend_from_slice(args);
+        let o = ptzloc(&all);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(e.contains(needle) && e.len() < 300, "{args:?}: {e}");
+    }
+}
+
+/// A 448-px ROI with a green ring of radius 60 px (4 px thick) on a dark background.
+fn ring_image(format: image::ImageFormat, path: &std::path::Path) {
+    let img = image::RgbImage::from_fn(448, 448, |x, y| {
+        let r = ((x as f64 - 224.0).powi(2) + (y as f64 - 200.0).powi(2)).sqrt();
+        if (r - 60.0).abs() < 2.0 {
+            image::Rgb([40, 210, 60])
+        } else {
+            image::Rgb([25, 25, 30])
+        }
+    });
+    img.save_with_format(path, format).unwrap();
+}
+
+fn detect_json(args: &[&str]) -> Vec<serde_json::Value> {
+    let mut all = vec!["detect", "--json"];
+    all.extend_from_slice(args);
+    let o = ptzloc(&all);
+    stdout(&o)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
+        .collect()
+}
+
+#[test]
+fn detect_takes_a_configuration_and_a_threshold_and_reads_by_content() {
+    let dir = TempDir::new("cli-detect-config");
+    // A JPEG named .png is read as the JPEG it is.
+    let ring = dir.path().join("ring-really-a-jpeg.png");
+    ring_image(image::ImageFormat::Jpeg, &ring);
+    let ring = ring.to_str().unwrap();
+    let found = detect_json(&["--detector", "traditional", ring]);
+    assert_eq!(found[0]["present"], true, "{found:?}");
+    assert!(
+        (found[0]["a"].as_f64().unwrap() - 60.0).abs() < 3.0,
+        "{found:?}"
+    );
+    // The configuration's [detect] sections apply: a green threshold above the ring's G hides it.
+    let strict = dir.file(
+        "strict.toml",
+        "[detect]\ndetector = \"traditional\"\n[detect.traditional]\ngreen_min = 250\n",
+    );
+    let found = detect_json(&["--config", strict.to_str().unwrap(), ring]);
+    assert_eq!(found[0]["present"], false, "{found:?}");
+    let bad = dir.file("bad.toml", "[detect]\ndetector = \"hough\"\n");
+    let o = ptzloc(&["detect", "--config", bad.to_str().unwrap(), ring]);
+    assert_eq!(o.status.code(), Some(78), "{}", stderr(&o));
+    assert!(stderr(&o).contains("bad.toml:2:1"), "{}", stderr(&o));
+    // The CNN's presence threshold: at 0 every image has a ring, by default a blank one has none.
+    let blank = dir.path().join("blank.png");
+    image::RgbImage::from_pixel(448, 448, image::Rgb([30, 30, 30]))
+        .save(&blank)
+        .unwrap();
+    let blank = blank.to_str().unwrap();
+    assert_eq!(detect_json(&[blank])[0]["present"], false);
+    assert_eq!(
+        detect_json(&["--threshold", "0", blank])[0]["present"],
+        true
+    );
+    let o = ptzloc(&["detect", "--threshold", "1.5", blank]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // A file that is not an image says so, from its bytes, whatever its name.
+    let md = dir.file("notes.md", "# notes\nnot an image\n");
+    let e = &detect_json(&[md.to_str().unwrap()])[0]["error"];
+    assert!(e.as_str().unwrap().contains("not a PNG or JPEG"), "{e}");
 }

@@ -41,9 +41,14 @@ struct Service {
 }
 
 fn sim_config(dir: &Path, extra: &str) -> PathBuf {
+    sim_config_service(dir, extra, "")
+}
+
+/// [`sim_config`] with more `[service]` keys.
+fn sim_config_service(dir: &Path, extra: &str, service: &str) -> PathBuf {
     let cfg = format!(
         "[source]\nkind = \"sim\"\nscenario = \"s-path\"\nfps = 12.5\n{extra}\n\
-         [output.log]\ndir = \"{}\"\n[service]\nstall_timeout_s = 1.0\nstate_dir = \"{}\"\n",
+         [output.log]\ndir = \"{}\"\n[service]\nstall_timeout_s = 1.0\nstate_dir = \"{}\"\n{service}\n",
         dir.join("log").display(),
         dir.display()
     );
@@ -238,10 +243,12 @@ fn count_before(line: &str, word: &str) -> u64 {
 fn notify_protocol_watchdog_stall_and_sigterm() {
     let _one = serial();
     let dir = tmp("notify");
-    // The detect stage hangs inside one iteration from 3 s to 6 s after start.
-    let cfg = sim_config(
+    // The detect stage hangs inside one iteration from 3 s to 6 s after start; meanwhile every
+    // delivered frame is skipped, which over a 1-s window is falling behind.
+    let cfg = sim_config_service(
         &dir,
         "[source.faults]\nhang_stage = \"detect\"\nhang_s = [3.0, 3.0]\n",
+        "behind_window_s = 1.0\n",
     );
     let mut s = Service::start(&dir, &cfg, 400_000);
     let ready = s
@@ -271,6 +278,12 @@ fn notify_protocol_watchdog_stall_and_sigterm() {
         "{statuses:?}"
     );
     assert!(statuses.iter().any(|m| m.contains("fps")), "{statuses:?}");
+    assert!(
+        statuses
+            .iter()
+            .any(|m| m.contains("DEGRADED: falling behind") && m.contains("% of frames skipped")),
+        "{statuses:?}"
+    );
     let (code, took) = s.terminate();
     let stderr = s.stderr();
     println!(
@@ -282,6 +295,7 @@ fn notify_protocol_watchdog_stall_and_sigterm() {
     let stopping = s.first("STOPPING=1", Duration::from_millis(500));
     assert!(stopping.is_some(), "STOPPING=1 on SIGTERM");
     assert!(stderr.contains("stalled: detect"), "{stderr}");
+    assert!(stderr.contains("degraded: falling behind"), "{stderr}");
     assert!(
         stderr.contains("fault injection: stage detect hangs"),
         "{stderr}"
@@ -455,6 +469,31 @@ fn bad_configurations_exit_78_naming_the_key() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("valid"));
+    // What check-config prints is input TOML: fed back, it is valid and prints the same again.
+    let printed = dir.join("printed.toml");
+    std::fs::write(&printed, &out.stdout).unwrap();
+    let again = Command::new(BIN)
+        .arg("check-config")
+        .arg(&printed)
+        .output()
+        .unwrap();
+    assert!(
+        again.status.success(),
+        "check-config of its own output: {}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let body = |o: &[u8]| {
+        String::from_utf8_lossy(o)
+            .lines()
+            .skip(1)
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(
+        body(&out.stdout),
+        body(&again.stdout),
+        "printed form is not a fixpoint"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -603,6 +642,33 @@ fn a_recording_replays_through_the_service() {
         "replay: {} estimates, run vs sim --replay worst difference {worst:.1e}",
         replayed.len()
     );
+
+    // Plain images, no frames.jsonl and no camera: processed as from a camera at rest.
+    let plain = tmp("plain-images");
+    for e in std::fs::read_dir(rec.join("frames")).unwrap().take(8) {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, plain.join(p.file_name().unwrap())).unwrap();
+    }
+    let cfg4 = plain.join("ptzloc.toml");
+    std::fs::write(
+        &cfg4,
+        format!(
+            "[source]\nkind = \"files\"\npath = \".\"\n[output.log]\nenabled = false\n\
+             [service]\nstate_dir = \"{}\"\n",
+            plain.display()
+        ),
+    )
+    .unwrap();
+    let out = Command::new(BIN)
+        .args(["run", "--config"])
+        .arg(&cfg4)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("taken as at rest"), "{err}");
+    assert_eq!(count_before(&summary_line(&err), "frames,"), 8, "{err}");
+    let _ = std::fs::remove_dir_all(&plain);
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&dir2);
     let _ = std::fs::remove_dir_all(&dir3);

@@ -169,9 +169,8 @@ impl FrameSource for FilesSource {
             return Err(CaptureError::Ended(self.dir.display().to_string()));
         };
         self.next += 1;
-        let image = image::open(&e.path)
-            .map_err(|err| io_err(&e.path, format!("cannot read the frame: {err}")))?
-            .to_rgb8();
+        let image = super::image_file::read_rgb(&e.path)
+            .map_err(|err| io_err(&e.path, format!("cannot read the frame: {err}")))?;
         self.last_pose = e.pose;
         Ok(Some(Frame {
             index: e.index,

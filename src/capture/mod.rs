@@ -4,6 +4,7 @@
 pub mod check;
 pub mod convert;
 pub mod files;
+pub mod image_file;
 #[cfg(feature = "v4l2")]
 pub mod v4l2;
 

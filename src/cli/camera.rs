@@ -51,18 +51,64 @@ pub(crate) enum PtzAction {
         #[arg(long)]
         json: bool,
     },
-    /// Go to an absolute pan and tilt, in degrees (pan positive left, tilt positive up).
+    /// Go to an absolute pan and tilt, in degrees (pan positive left, tilt positive up). A target
+    /// beyond the camera's range is clamped to it, and the command says so.
     Move {
         #[arg(allow_negative_numbers = true)]
         pan_deg: f64,
         #[arg(allow_negative_numbers = true)]
         tilt_deg: f64,
+        #[command(flatten)]
+        wait: WaitArgs,
     },
     /// Go to a zoom state of the zoom table (0 = widest).
-    Zoom { state: u8 },
+    Zoom {
+        state: u8,
+        #[command(flatten)]
+        wait: WaitArgs,
+    },
     /// Stop pan/tilt motion.
     Stop,
 }
+
+#[derive(clap::Args)]
+pub(crate) struct WaitArgs {
+    /// Return only when the head is there (pan/tilt within 0.2°, zoom within 0.05 of the state),
+    /// printing the pose it reached; without it the command returns once the camera took it.
+    #[arg(long)]
+    wait: bool,
+    /// With --wait: give up (exit 1) after this many seconds.
+    #[arg(long, default_value_t = 30.0, value_name = "S")]
+    wait_timeout: f64,
+}
+
+impl WaitArgs {
+    fn check(&self) -> Result<(), String> {
+        if self.wait_timeout > 0.0 && self.wait_timeout <= MAX_TIMEOUT_S {
+            Ok(())
+        } else {
+            Err(format!(
+                "--wait-timeout {}: above 0 and at most {MAX_TIMEOUT_S} s",
+                self.wait_timeout
+            ))
+        }
+    }
+}
+
+/// Degrees for printing: no "-0.00" for a head at zero.
+fn shown_deg(rad: f64) -> f64 {
+    let d = rad.to_degrees();
+    if d.abs() < 0.005 {
+        0.0
+    } else {
+        d
+    }
+}
+
+/// The largest --timeout and --wait-timeout, seconds.
+const MAX_TIMEOUT_S: f64 = 600.0;
+/// The most zoom states a zoom table has (as `[zoom] hfov_deg`).
+const MAX_ZOOM_STATES: usize = 64;
 
 pub(crate) fn emulate_camera(a: EmulateArgs) -> ExitCode {
     use ptzloc::clock::MonotonicClock;
@@ -106,16 +152,24 @@ pub(crate) fn emulate_camera(a: EmulateArgs) -> ExitCode {
 
 pub(crate) fn ptz_tool(a: PtzArgs) -> ExitCode {
     use ptzloc::ptz::url::{open, CameraUrl, OpenOptions};
-    use ptzloc::ptz::PtzCommand;
     let url = match CameraUrl::parse(&a.camera) {
         Ok(u) => u,
         Err(e) => return fail(EXIT_USAGE, e),
     };
-    if a.zoom_states < 2 {
-        return fail(EXIT_USAGE, "--zoom-states: at least 2");
+    if !(2..=MAX_ZOOM_STATES).contains(&a.zoom_states) {
+        return fail(
+            EXIT_USAGE,
+            format!("--zoom-states {}: 2 to {MAX_ZOOM_STATES}", a.zoom_states),
+        );
     }
-    if !(a.timeout > 0.0 && a.timeout.is_finite()) {
-        return fail(EXIT_USAGE, "--timeout: a positive number of seconds");
+    if !(a.timeout > 0.0 && a.timeout <= MAX_TIMEOUT_S) {
+        return fail(
+            EXIT_USAGE,
+            format!(
+                "--timeout {}: above 0 and at most {MAX_TIMEOUT_S} s",
+                a.timeout
+            ),
+        );
     }
     let mut oo = OpenOptions::new(a.zoom_states);
     oo.timeout_s = Some(a.timeout);
@@ -125,53 +179,140 @@ pub(crate) fn ptz_tool(a: PtzArgs) -> ExitCode {
         Err(e) => return fail(EXIT_FAILURE, e),
     };
     let result = match a.action {
-        PtzAction::Query { json } => {
-            // Panasonic reads pan/tilt and zoom in separate transactions: ask until both came.
-            ptzloc::ptz::query_complete(cam.as_mut(), 4).map(|(p, t, z)| {
-                if json {
-                    println!(
-                        "{}",
-                        serde_json::json!({
-                            "pan_deg": p.to_degrees(),
-                            "tilt_deg": t.to_degrees(),
-                            "zoom_pos": z,
-                            "zoom_state": z.round() as i64,
-                            "protocol": cam.protocol(),
-                        })
-                    );
-                } else {
-                    println!(
-                        "pan {:.2}° tilt {:.2}° zoom {:.2} (state {})",
-                        p.to_degrees(),
-                        t.to_degrees(),
-                        z,
-                        z.round()
-                    );
-                }
-            })
-        }
-        PtzAction::Move { pan_deg, tilt_deg } => {
-            if !(pan_deg.is_finite() && tilt_deg.is_finite()) {
-                return fail(EXIT_USAGE, "pan and tilt must be numbers of degrees");
-            }
-            cam.command(PtzCommand::PanTiltAbsolute {
-                pan_rad: pan_deg.to_radians(),
-                tilt_rad: tilt_deg.to_radians(),
-            })
-        }
-        PtzAction::Zoom { state } => {
+        PtzAction::Query { json } => query(cam.as_mut(), json),
+        PtzAction::Move {
+            pan_deg,
+            tilt_deg,
+            wait,
+        } => move_to(cam.as_mut(), pan_deg, tilt_deg, &wait),
+        PtzAction::Zoom { state, wait } => {
             if state as usize >= a.zoom_states {
                 return fail(
                     EXIT_USAGE,
                     format!("zoom state {state}: allowed 0..={}", a.zoom_states - 1),
                 );
             }
-            cam.command(PtzCommand::Zoom { state })
+            zoom_to(cam.as_mut(), state, &wait)
         }
-        PtzAction::Stop => cam.command(PtzCommand::Stop),
+        PtzAction::Stop => cam
+            .command(ptzloc::ptz::PtzCommand::Stop)
+            .map_err(|e| e.to_string()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => fail(EXIT_FAILURE, format!("{}: {e}", a.camera)),
+    }
+}
+
+type Camera = dyn ptzloc::ptz::PtzCamera;
+
+fn query(cam: &mut Camera, json: bool) -> Result<(), String> {
+    // Panasonic reads pan/tilt and zoom in separate transactions: ask until both came.
+    let (p, t, z) = ptzloc::ptz::query_complete(cam, 4).map_err(|e| e.to_string())?;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "pan_deg": shown_deg(p),
+                "tilt_deg": shown_deg(t),
+                "zoom_pos": z,
+                "zoom_state": z.round() as i64,
+                "protocol": cam.protocol(),
+            })
+        );
+    } else {
+        println!("{}", pose_line(p, t, z));
+    }
+    Ok(())
+}
+
+fn pose_line(p: f64, t: f64, z: f64) -> String {
+    format!(
+        "pan {:.2}° tilt {:.2}° zoom {:.2} (state {})",
+        shown_deg(p),
+        shown_deg(t),
+        z,
+        z.round()
+    )
+}
+
+fn move_to(cam: &mut Camera, pan_deg: f64, tilt_deg: f64, wait: &WaitArgs) -> Result<(), String> {
+    if !(pan_deg.is_finite() && tilt_deg.is_finite()) {
+        return Err("pan and tilt must be numbers of degrees".into());
+    }
+    wait.check()?;
+    let (mut pan, mut tilt) = (pan_deg.to_radians(), tilt_deg.to_radians());
+    if let Some((pr, tr)) = cam.range_rad() {
+        for (name, v, (lo, hi)) in [("pan", &mut pan, pr), ("tilt", &mut tilt, tr)] {
+            let c = v.clamp(lo, hi);
+            if (c - *v).abs() > 1e-9 {
+                eprintln!(
+                    "ptzloc: {name} {:.2}° is beyond this camera's {:.2}°…{:.2}°: moving to {:.2}°",
+                    v.to_degrees(),
+                    lo.to_degrees(),
+                    hi.to_degrees(),
+                    c.to_degrees()
+                );
+                *v = c;
+            }
+        }
+    }
+    cam.command(ptzloc::ptz::PtzCommand::PanTiltAbsolute {
+        pan_rad: pan,
+        tilt_rad: tilt,
+    })
+    .map_err(|e| e.to_string())?;
+    if !wait.wait {
+        return Ok(());
+    }
+    let tol = 0.2f64.to_radians();
+    wait_until(cam, wait, |p, t, _| {
+        (p - pan).abs() <= tol && (t - tilt).abs() <= tol
+    })
+}
+
+fn zoom_to(cam: &mut Camera, state: u8, wait: &WaitArgs) -> Result<(), String> {
+    wait.check()?;
+    cam.command(ptzloc::ptz::PtzCommand::Zoom { state })
+        .map_err(|e| e.to_string())?;
+    if !wait.wait {
+        return Ok(());
+    }
+    wait_until(cam, wait, |_, _, z| (z - state as f64).abs() <= 0.05)
+}
+
+/// Asks for the pose until `there` holds for two replies in a row (a head passing through the
+/// target is not there), printing the pose reached; an error after `--wait-timeout`.
+fn wait_until(
+    cam: &mut Camera,
+    wait: &WaitArgs,
+    there: impl Fn(f64, f64, f64) -> bool,
+) -> Result<(), String> {
+    let t0 = std::time::Instant::now();
+    let mut in_a_row = 0;
+    let mut last = None;
+    loop {
+        if let Ok((p, t, z)) = ptzloc::ptz::query_complete(cam, 4) {
+            last = Some((p, t, z));
+            in_a_row = if there(p, t, z) { in_a_row + 1 } else { 0 };
+            if in_a_row >= 2 {
+                println!(
+                    "reached {} in {:.2} s",
+                    pose_line(p, t, z),
+                    t0.elapsed().as_secs_f64()
+                );
+                return Ok(());
+            }
+        }
+        if t0.elapsed().as_secs_f64() > wait.wait_timeout {
+            let at = last.map_or("no position reply".to_string(), |(p, t, z)| {
+                format!("last {}", pose_line(p, t, z))
+            });
+            return Err(format!(
+                "the head did not get there within {} s ({at})",
+                wait.wait_timeout
+            ));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
     }
 }

@@ -63,7 +63,7 @@ pub(crate) struct RunArgs {
 pub(crate) struct CheckConfigArgs {
     /// The configuration file to check.
     file: PathBuf,
-    /// Print the resolved configuration as JSON instead of TOML-like text.
+    /// Print the resolved values as JSON (radians, absolute paths) instead of the input TOML.
     #[arg(long)]
     json: bool,
 }
@@ -188,7 +188,7 @@ pub(crate) fn check_config(a: CheckConfigArgs) -> ExitCode {
     let text = if a.json {
         serde_json::to_string_pretty(&cfg).unwrap_or_default()
     } else {
-        match ptzloc::config::to_toml_text(&cfg) {
+        match ptzloc::config::to_input_toml(&cfg) {
             Ok(t) => t,
             Err(e) => return fail(EXIT_FAILURE, e),
         }

@@ -58,6 +58,10 @@ pub(crate) struct SimArgs {
     /// Also write every processed frame as JPEG under DIR/frames (needs --out).
     #[arg(long, requires = "out")]
     save_frames: bool,
+    /// With --save-frames: draw on each frame the ROIs looked at (yellow), the detected ellipse
+    /// (magenta) and the true ring (cyan).
+    #[arg(long, requires = "save_frames")]
+    overlay: bool,
     /// Drive the virtual head over a real protocol: the emulator runs on loopback inside the run.
     #[arg(long, value_enum, value_name = "PROTOCOL")]
     ptz: Option<ProtocolArg>,
@@ -145,6 +149,7 @@ pub(crate) fn sim(a: SimArgs) -> ExitCode {
         width,
         height,
         keep_frames: a.save_frames,
+        overlay: a.overlay,
         ptz_protocol: a.ptz.map(ProtocolArg::protocol).or(applied.ptz_protocol),
         ptz: ptzloc::ptz::virtual_ptz::VirtualPtzParams {
             min_interval_s: a.ptz_min_interval.unwrap_or(0.0),

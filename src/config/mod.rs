@@ -9,7 +9,10 @@
 //! sections it does not use. Every key is optional; absent keys
 //! keep the defaults printed by `ptzloc run --print-default-config` (`DEFAULT_CONFIG`).
 
+pub mod print;
 pub mod raw;
+
+pub use print::to_input_toml;
 
 use crate::control::ControllerParams;
 use crate::detect::cnn::LedColour;
@@ -63,6 +66,9 @@ pub use crate::detect::{DetectConfig, DetectorKind};
 pub struct SimFaults {
     /// No frames during [start, start + duration).
     pub source_stall_s: Option<(f64, f64)>,
+    /// The ring is out of sight during [start, start + duration) (drawn behind the camera): the
+    /// pipeline loses it and searches.
+    pub marker_hidden_s: Option<(f64, f64)>,
     /// The camera answers nothing during [start, start + duration).
     pub camera_silent_s: Option<(f64, f64)>,
     /// These frames (by index) arrive corrupt.
@@ -233,6 +239,12 @@ pub struct StatusConfig {
 pub struct ServiceConfig {
     /// A stage whose loop has not turned for this long is stalled: the watchdog pings stop.
     pub stall_timeout_s: f64,
+    /// The window over which the fraction of frames skipped (delivered but never processed) is
+    /// measured.
+    pub behind_window_s: f64,
+    /// Above this fraction skipped over the window the service is degraded ("falling behind"):
+    /// `/health` 503, `STATUS=` and the page say so. 1 never.
+    pub behind_skip_fraction: f64,
     /// Where logs and recordings go when the sections name no folder.
     pub state_dir: PathBuf,
 }
@@ -260,25 +272,6 @@ impl Default for Config {
     }
 }
 
-/// The resolved configuration as TOML text (`ptzloc check-config`): TOML has no null, so unset
-/// options are left out.
-pub fn to_toml_text(cfg: &Config) -> Result<String, toml::ser::Error> {
-    fn strip(v: serde_json::Value) -> serde_json::Value {
-        use serde_json::Value;
-        match v {
-            Value::Object(m) => Value::Object(
-                m.into_iter()
-                    .filter(|(_, v)| !v.is_null())
-                    .map(|(k, v)| (k, strip(v)))
-                    .collect(),
-            ),
-            Value::Array(a) => Value::Array(a.into_iter().map(strip).collect()),
-            other => other,
-        }
-    }
-    toml::to_string(&strip(serde_json::to_value(cfg).unwrap_or_default()))
-}
-
 /// 1-based line and column of a byte offset.
 fn line_col(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];
@@ -294,31 +287,68 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
 
 /// Where `key` of `[section]` is written (line, column of the key), or the section's header, or
 /// the top of the file. A small scan: configuration files are a few dozen lines of tables and
-/// `key = value` pairs, and the TOML parser keeps no spans after deserialising.
+/// `key = value` pairs, and the TOML parser keeps no spans after deserialising. Dotted keys
+/// (`filter.particles = 3`, or `cnn.model = …` under `[detect]`) and one-line inline tables
+/// (`filter = { particles = 3 }`) are placed too.
 fn locate(text: &str, section: &str, key: &str) -> (usize, usize) {
+    let want = format!("{section}.{key}");
     let mut current = String::new();
     let mut header = None;
+    let join = |table: &str, k: &str| {
+        let k: String = k
+            .split('.')
+            .map(|p| p.trim().trim_matches('"'))
+            .collect::<Vec<_>>()
+            .join(".");
+        if table.is_empty() {
+            k
+        } else {
+            format!("{table}.{k}")
+        }
+    };
     for (i, line) in text.lines().enumerate() {
         let t = line.trim_start();
         let indent = line.len() - t.len();
         if let Some(h) = t.strip_prefix('[') {
             let name = h.trim_start_matches('[');
             let name = name.split(']').next().unwrap_or("").trim();
-            current = name.replace(' ', "");
+            current = join("", name);
             if current == section && header.is_none() {
                 header = Some((i + 1, indent + 1));
             }
             continue;
         }
-        if current == section {
-            if let Some((k, _)) = t.split_once('=') {
-                if k.trim().trim_matches('"') == key {
-                    return (i + 1, indent + 1);
-                }
-            }
+        let Some((k, rest)) = t.split_once('=') else {
+            continue;
+        };
+        let full = join(&current, k);
+        if full == want {
+            return (i + 1, indent + 1);
+        }
+        if full == section {
+            // An inline table: the key inside the braces.
+            let at = rest
+                .match_indices(key)
+                .find(|(j, _)| rest[j + key.len()..].trim_start().starts_with('='))
+                .map(|(j, _)| j);
+            let column = at.map_or(indent, |j| line.len() - rest.len() + j);
+            return (i + 1, column + 1);
         }
     }
     header.unwrap_or((1, 1))
+}
+
+/// The most of a value an error message echoes.
+const MAX_ECHO_CHARS: usize = 80;
+
+/// A value as an error message shows it: at most `max` characters, then how many more there were.
+fn shorten(v: String, max: usize) -> String {
+    let n = v.chars().count();
+    if n <= max {
+        return v;
+    }
+    let head: String = v.chars().take(max).collect();
+    format!("{head}… ({} more characters)", n - max)
 }
 
 /// A validation failure before it is placed in the file.
@@ -350,7 +380,7 @@ impl Invalid {
         Invalid {
             section: section.into(),
             key: key.into(),
-            value: value.to_string(),
+            value: shorten(value.to_string(), MAX_ECHO_CHARS),
             allowed: allowed.into(),
         }
     }
@@ -364,7 +394,8 @@ pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
             path: path.to_path_buf(),
             line,
             column,
-            message: e.message().trim().to_string(),
+            // The parser quotes the value it refused: bounded, like ours.
+            message: shorten(e.message().trim().to_string(), 4 * MAX_ECHO_CHARS),
         }
     })?;
     let base = path.parent().unwrap_or(Path::new("."));
@@ -379,11 +410,50 @@ pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
     })
 }
 
-/// Reads and validates a configuration file.
+/// The largest configuration file read (a real one is a few kilobytes).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Reads and validates a configuration file: a regular file (not a FIFO or a device, which could
+/// block or never end) of at most [`MAX_CONFIG_BYTES`], in UTF-8.
 pub fn load(path: &Path) -> Result<Config, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+    let io = |source| ConfigError::Io {
         path: path.to_path_buf(),
         source,
+    };
+    let other = |msg: String| io(std::io::Error::other(msg));
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(other("not a regular file".into()));
+    }
+    if meta.len() > MAX_CONFIG_BYTES {
+        return Err(other(format!(
+            "{} bytes; a configuration file is at most {MAX_CONFIG_BYTES}",
+            meta.len()
+        )));
+    }
+    let mut bytes = Vec::new();
+    use std::io::Read;
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(MAX_CONFIG_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_CONFIG_BYTES {
+        return Err(other(format!(
+            "more than {MAX_CONFIG_BYTES} bytes; a configuration file is at most that"
+        )));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let valid = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        // The text up to the bad byte is valid UTF-8: its lines place it.
+        let before = std::str::from_utf8(valid).unwrap_or("");
+        let (line, column) = line_col(before, before.len());
+        ConfigError::Parse {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message: "not UTF-8 text (a configuration file is UTF-8)".into(),
+        }
     })?;
     parse(&text, path)
 }
@@ -405,169 +475,4 @@ pub fn find(explicit: Option<&Path>) -> Result<PathBuf, ConfigError> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn empty_file_gives_the_defaults() {
-        let c = parse("", Path::new("x.toml")).unwrap();
-        assert_eq!(c, Config::default());
-        assert_eq!(c.detect.detector, DetectorKind::Traditional);
-        assert_eq!(c.zoom, ZoomTable::paper());
-        assert_eq!(c.controller, ControllerParams::default());
-        assert_eq!(c.detect.traditional, TraditionalParams::default());
-    }
-
-    #[test]
-    fn the_printed_default_is_the_default() {
-        // Every key of the commented default is the value used when the key is absent.
-        let printed = parse(DEFAULT_CONFIG, Path::new("/x/default.toml")).unwrap();
-        let empty = parse("", Path::new("/x/empty.toml")).unwrap();
-        assert_eq!(printed, empty);
-    }
-
-    #[test]
-    fn unknown_key_is_named_with_line_and_column() {
-        let text = "[controller]\nroi_px = 448\nzoom_rule = 3\n";
-        let e = parse(text, Path::new("site.toml")).unwrap_err().to_string();
-        assert!(e.starts_with("site.toml:3:1"), "{e}");
-        assert!(e.contains("zoom_rule"), "{e}");
-        let e = parse("[output.udpp]\ntarget = \"a:1\"\n", Path::new("s.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("udpp"), "{e}");
-    }
-
-    #[test]
-    fn wrong_type_and_out_of_range_are_named() {
-        let e = parse(
-            "[detect.traditional]\ngreen_min = \"high\"\n",
-            Path::new("a.toml"),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("a.toml:2:") && e.contains("invalid type"), "{e}");
-        let e = parse(
-            "# site\n[controller]\n\n  dead_band_deg = 45.0\n",
-            Path::new("a.toml"),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.starts_with("a.toml:4:3: [controller] dead_band_deg = 45"),
-            "{e}"
-        );
-        assert!(e.contains("0 to 20"), "{e}");
-        let e = parse(
-            "[detect.traditional]\nmin_axis_ratio = 2.0\n",
-            Path::new("a.toml"),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.contains("a.toml:2:1") && e.contains("min_axis_ratio"),
-            "{e}"
-        );
-        let e = parse(
-            "[detect.cnn]\npresence_threshold = 1.5\n",
-            Path::new("a.toml"),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.contains("a.toml:2:1: [detect.cnn] presence_threshold = 1.5")
-                && e.contains("below 1"),
-            "{e}"
-        );
-        let e = parse("[marker]\ndiameter_m = -0.3\n", Path::new("a.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("a.toml:2:1: [marker] diameter_m = -0.3"), "{e}");
-        let e = parse("[source]\nkind = \"webcam\"\n", Path::new("a.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("kind = webcam") && e.contains("v4l2"), "{e}");
-        let e = parse("[output.udp]\ntarget = \"nowhere\"\n", Path::new("a.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("[output.udp] target = nowhere"), "{e}");
-    }
-
-    /// A recording made on the simulator replays with the file it was made with: a replay drives
-    /// no camera, so `url = "sim"` is no error there; a live capture device still needs a camera.
-    #[test]
-    fn a_replay_accepts_the_simulators_camera_and_a_capture_device_does_not() {
-        for url in ["sim", "emulated:panasonic"] {
-            let text =
-                format!("[source]\nkind = \"files\"\npath = \"rec\"\n[camera]\nurl = \"{url}\"\n");
-            let c = parse(&text, Path::new("r.toml")).expect("a replay needs no camera");
-            assert_eq!(c.camera.url, url);
-            let live = text.replace("kind = \"files\"\npath = \"rec\"", "kind = \"v4l2\"");
-            let e = parse(&live, Path::new("r.toml")).unwrap_err().to_string();
-            assert!(
-                e.contains("[camera] url") && e.contains("kind = \"sim\""),
-                "{e}"
-            );
-        }
-    }
-
-    #[test]
-    fn keys_of_another_source_kind_are_refused() {
-        let e = parse(
-            "[source]\nkind = \"sim\"\ndevice = \"/dev/video0\"\n",
-            Path::new("a.toml"),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("a.toml:3:1") && e.contains("device"), "{e}");
-        assert!(e.contains("v4l2"), "{e}");
-    }
-
-    #[test]
-    fn paths_are_relative_to_the_file() {
-        let c = parse(
-            "[detect.cnn]\nmodel = \"m.onnx\"\n[output.log]\ndir = \"logs\"\n[source]\nkind = \"files\"\npath = \"rec\"\n",
-            Path::new("/etc/ptzloc/site.toml"),
-        )
-        .unwrap();
-        assert_eq!(
-            c.detect.cnn.model.unwrap(),
-            PathBuf::from("/etc/ptzloc/m.onnx")
-        );
-        assert_eq!(c.output.log.unwrap().dir, PathBuf::from("/etc/ptzloc/logs"));
-        match c.source {
-            SourceConfig::Files { path, .. } => assert_eq!(path, PathBuf::from("/etc/ptzloc/rec")),
-            other => panic!("{other:?}"),
-        }
-    }
-
-    #[test]
-    fn degrees_become_radians_and_zoom_table_is_checked() {
-        let c = parse(
-            "[site]\nheading_deg = 90\n[zoom]\nhfov_deg = [60, 30, 10]\n",
-            Path::new("a.toml"),
-        )
-        .unwrap();
-        assert!((c.site.heading_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-        assert_eq!(c.zoom.hfov_rad.len(), 3);
-        assert!((c.zoom.hfov_rad[1] - 30f64.to_radians()).abs() < 1e-12);
-        let e = parse("[zoom]\nhfov_deg = [30, 40]\n", Path::new("a.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("hfov_deg") && e.contains("narrower"), "{e}");
-    }
-
-    #[test]
-    fn shipped_sample_configs_parse() {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("board");
-        let mut n = 0;
-        for entry in std::fs::read_dir(&dir).unwrap() {
-            let p = entry.unwrap().path();
-            if p.extension().is_some_and(|e| e == "toml") {
-                load(&p).unwrap_or_else(|e| panic!("{e}"));
-                n += 1;
-            }
-        }
-        assert!(n >= 2, "sample configurations under {}: {n}", dir.display());
-    }
-}
+mod tests;

@@ -5,9 +5,9 @@
 use super::*;
 use crate::detect::cnn::CnnParams;
 use crate::types::StageId;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawConfig {
     #[serde(default)]
@@ -28,69 +28,100 @@ pub struct RawConfig {
     pub site: RawSite,
     #[serde(default)]
     pub output: RawOutput,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub status: Option<RawStatus>,
     #[serde(default)]
     pub service: RawService,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSource {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub kind: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub scenario: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub fps: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub width: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub height: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub repeat: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub path: Option<PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub device: Option<PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub format: Option<String>,
     #[serde(default)]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub faults: Option<RawFaults>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawFaults {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub source_stall_s: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub marker_hidden_s: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub camera_silent_s: Option<[f64; 2]>,
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub corrupt_frames: Vec<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hang_stage: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hang_s: Option<[f64; 2]>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawCamera {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub url: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub timeout_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub poll_interval_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub position_age_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub stop_at_start: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub dead_reckoning: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub latency_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub accel_deg_s2: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub zoom_time_per_state_s: Option<f64>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawMarker {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub diameter_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub colour: Option<LedColour>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawZoom {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub hfov_deg: Option<Vec<f64>>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawDetect {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub detector: Option<String>,
     #[serde(default)]
     pub traditional: TraditionalParams,
@@ -98,67 +129,93 @@ pub struct RawDetect {
     pub cnn: CnnParams,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawFilter {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub kind: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub lambda_m_per_rad: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub sigma_min_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub particles: Option<usize>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSite {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub frame: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub heading_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub camera_ned_m: Option<[f64; 3]>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawOutput {
     #[serde(default)]
     pub log: RawLog,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub udp: Option<RawUdp>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub mavlink: Option<RawMavlink>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawLog {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub enabled: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub dir: Option<PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub max_bytes: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub keep: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub flush_interval_s: Option<f64>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawUdp {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub target: Option<String>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawMavlink {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub url: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub system_id: Option<u8>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub component_id: Option<u8>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawStatus {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub listen: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub jpeg_quality: Option<u8>,
 }
 
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawService {
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub stall_timeout_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub behind_window_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub behind_skip_fraction: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub state_dir: Option<PathBuf>,
 }
 
@@ -358,6 +415,7 @@ impl RawFaults {
         };
         Ok(SimFaults {
             source_stall_s: window("source_stall_s", self.source_stall_s)?,
+            marker_hidden_s: window("marker_hidden_s", self.marker_hidden_s)?,
             camera_silent_s: window("camera_silent_s", self.camera_silent_s)?,
             corrupt_frames: self.corrupt_frames,
             hang,
@@ -431,6 +489,16 @@ impl RawCamera {
                 &url,
                 "a camera URL (panasonic://, visca-udp://, visca-tcp://, visca-serial://); \
                  \"sim\" and \"emulated:…\" need [source] kind = \"sim\"",
+            ));
+        }
+        if !simulated && matches!(source, SourceConfig::Sim { .. }) {
+            // The simulated source renders what its own head sees: a real camera would be ignored.
+            return Err(Invalid::new(
+                "camera",
+                "url",
+                &url,
+                "\"sim\" or \"emulated:panasonic|visca-udp|visca-tcp\" with [source] kind = \"sim\" \
+                 (the simulator steers its own head; a real camera needs a real source)",
             ));
         }
         if let Some(p) = url.strip_prefix("emulated:") {
@@ -663,6 +731,20 @@ impl RawService {
                 sv.stall_timeout_s.unwrap_or(5.0),
                 |v| (0.2..=600.0).contains(&v),
                 "0.2 to 600 s",
+            )?,
+            behind_window_s: range(
+                "service",
+                "behind_window_s",
+                sv.behind_window_s.unwrap_or(10.0),
+                |v| (1.0..=3600.0).contains(&v),
+                "1 to 3600 s",
+            )?,
+            behind_skip_fraction: range(
+                "service",
+                "behind_skip_fraction",
+                sv.behind_skip_fraction.unwrap_or(0.5),
+                |v| v > 0.0 && v <= 1.0,
+                "above 0 and at most 1 (1: never degraded)",
             )?,
             state_dir,
         };

@@ -92,7 +92,16 @@ pub struct LocaliserParams {
     pub reset_after_s: f64,
 }
 
+/// A low-pass cutoff of `hz` for frames at `rate_hz`: as given while it is below 0.4 of the
+/// Nyquist frequency (every rate from 10 fps up keeps the paper's cutoffs), else that fraction,
+/// so a slow source (`[source] fps = 4`, `sim --fps 0.5`) still gets filters that can be designed.
+pub fn follow_rate(hz: f64, rate_hz: f64) -> f64 {
+    hz.min(0.4 * rate_hz / 2.0)
+}
+
 impl LocaliserParams {
+    /// The paper's parameters for frames of `width_px` × `height_px` at `rate_hz`; the filters'
+    /// cutoffs follow a rate too slow for them ([`follow_rate`]).
     pub fn paper(width_px: f64, height_px: f64, rate_hz: f64) -> Self {
         LocaliserParams {
             marker_diameter_m: 0.30,
@@ -100,9 +109,9 @@ impl LocaliserParams {
             height_px,
             zoom_table: ZoomTable::paper(),
             nominal_rate_hz: rate_hz,
-            hfov_filter: (3, 0.6),
-            angle_filter: (1, 2.0),
-            range_butterworth: (1, 1.0),
+            hfov_filter: (3, follow_rate(0.6, rate_hz)),
+            angle_filter: (1, follow_rate(2.0, rate_hz)),
+            range_butterworth: (1, follow_rate(1.0, rate_hz)),
             pf: PfParams::default(),
             lambda: 15.0,
             sigma_min: 0.5,
@@ -348,6 +357,27 @@ impl Localiser {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A slow source still builds every filter (the cutoffs follow the rate, below Nyquist), and
+    /// from 10 fps up the cutoffs are the paper's.
+    #[test]
+    fn the_filters_build_at_any_rate() {
+        for rate in [0.5, 1.0, 4.0, 5.0, 10.0, 12.5, 25.0, 120.0] {
+            let p = LocaliserParams::paper(1920.0, 1080.0, rate);
+            for (_, hz) in [p.hfov_filter, p.angle_filter, p.range_butterworth] {
+                assert!(hz < rate / 2.0, "{hz} Hz at {rate} fps");
+            }
+            for kind in [RangeFilter::Butterworth, RangeFilter::ApfEccentric] {
+                assert!(Localiser::new(p.clone(), kind, 1).is_ok(), "{rate} fps");
+            }
+            if rate >= 10.0 {
+                assert_eq!(
+                    (p.hfov_filter.1, p.angle_filter.1, p.range_butterworth.1),
+                    (0.6, 2.0, 1.0)
+                );
+            }
+        }
+    }
 
     /// The covariance through the ray's Jacobian, against finite differences of the ray itself:
     /// the across-ray part is ρ²σ²(J_u J_uᵀ + J_v J_vᵀ) with J the ray's change per pixel (to 1e-6

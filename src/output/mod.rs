@@ -3,6 +3,7 @@
 //! ([`status`]); MAVLink ([`mavlink`]) carries its numbers in ODOMETRY.
 
 pub mod mavlink;
+pub mod overlay;
 pub mod status;
 pub mod trajlog;
 pub mod udp;
@@ -256,6 +257,42 @@ impl Record {
             reset_counter: i.reset_counter,
             quality: quality(e.score, e.rho_m, e.rho_var_m2),
         }
+    }
+}
+
+#[cfg(test)]
+/// Records of equal length for i < 900 (the rotation test counts lines by size).
+pub(crate) fn sample_record(i: u64) -> Record {
+    let i = 100 + i;
+    Record {
+        t_mono_s: i as f64,
+        t_utc: "2026-12-12T00:00:00.000000Z".into(),
+        time_usec: 1_800_000_000_000_000 + i * 80_000,
+        frame_index: i,
+        lock: "locked".into(),
+        base_frame: "camera_base".into(),
+        x_m: 10.0,
+        y_m: 1.0,
+        z_m: 2.0,
+        covariance_m2: [[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]],
+        local: LocalPosition {
+            frame: crate::config::LocalFrame::LocalNed,
+            n_m: 10.0,
+            e_m: -1.0,
+            d_m: -2.0,
+            covariance_m2: [[0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0, 0.0, 0.1]],
+        },
+        rho_m: 10.2,
+        rho_var_m2: 0.2,
+        azimuth_rad: 0.1,
+        elevation_rad: 0.2,
+        pan_rad: 0.1,
+        tilt_rad: 0.2,
+        zoom_state: 3,
+        hfov_rad: 0.5,
+        score: 0.9,
+        reset_counter: 0,
+        quality: 80,
     }
 }
 

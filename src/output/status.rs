@@ -1,18 +1,21 @@
 //! The status page: a small HTTP server (loopback unless configured otherwise) with
 //! `/` (a page showing the latest frame with the detected ellipse and ROI, position, zoom, fps and
 //! lock), `/frame.jpg`, `/state` (JSON: the service's state and the latest [`Record`]) and
-//! `/health` (200 only while every stage is healthy, else 503 with the reasons).
+//! `/health` (200 only while every stage is healthy and the service keeps up with its frames,
+//! else 503 with the reasons).
 //!
 //! The JPEG is drawn and encoded when asked for (at most once per frame), so a page nobody watches
 //! costs the pipeline one `Arc` clone per frame.
 
-use super::{OutputError, Record};
+use super::{overlay, OutputError, Record};
 use crate::types::{Detection, RgbImage, Roi};
 use serde::Serialize;
+use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
+use std::time::Instant;
 
 /// One stage's health as shown on the page and in `/state`.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -29,8 +32,13 @@ pub struct ServiceState {
     pub fps: f64,
     pub lock: String,
     pub frames: u64,
+    /// Frames delivered but not processed (the pipeline had no time for them).
+    pub skipped: u64,
     pub estimates: u64,
+    /// Every stage's loop turns (the watchdog is pinged).
     pub healthy: bool,
+    /// Healthy but not doing its job well: why (falling behind); empty when it does.
+    pub degraded: Vec<String>,
     pub uptime_s: f64,
     pub stages: std::collections::BTreeMap<String, StageState>,
     pub source: String,
@@ -45,12 +53,36 @@ pub struct FrameView {
     pub image: Arc<RgbImage>,
     pub detection: Option<Detection>,
     pub rois: Vec<Roi>,
+    /// The lock state of this frame's step ("locked" or "searching"), sent with its JPEG so the
+    /// page never shows one frame's pixels beside another's state.
+    pub lock: &'static str,
 }
+
+/// One estimate of the recent track, for the page's plots.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct TrackPoint {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub z_m: f64,
+    pub rho_m: f64,
+    pub rho_sigma_m: f64,
+}
+
+/// How long the page's track and range plots reach back, seconds.
+pub const HISTORY_S: f64 = 60.0;
+/// The most points kept (60 s at 25 fps) and the most sent per `/state` (every k-th).
+const HISTORY_MAX: usize = 1500;
+const HISTORY_SENT: usize = 300;
 
 #[derive(Default)]
 struct Inner {
     service: ServiceState,
     estimate: Option<Record>,
+    /// When the estimate and the frame reached the board.
+    estimate_at: Option<Instant>,
+    frame_at: Option<Instant>,
+    history: VecDeque<TrackPoint>,
     frame: Option<FrameView>,
     jpeg: Option<(u64, Arc<Vec<u8>>)>,
 }
@@ -75,6 +107,7 @@ impl super::Sink for StatusBoard {
             image: f.image.clone(),
             detection: f.detection,
             rois: f.rois.clone(),
+            lock: super::lock_name(f.mode),
         });
         Ok(())
     }
@@ -85,84 +118,109 @@ impl StatusBoard {
         self.lock().service = s;
     }
     pub fn set_estimate(&self, r: Option<Record>) {
-        self.lock().estimate = r;
+        let mut g = self.lock();
+        if let Some(r) = &r {
+            g.history.push_back(TrackPoint {
+                t_s: r.t_mono_s,
+                x_m: r.x_m,
+                y_m: r.y_m,
+                z_m: r.z_m,
+                rho_m: r.rho_m,
+                rho_sigma_m: r.rho_var_m2.max(0.0).sqrt(),
+            });
+            while g.history.len() > HISTORY_MAX
+                || g.history
+                    .front()
+                    .is_some_and(|p| r.t_mono_s - p.t_s > HISTORY_S)
+            {
+                g.history.pop_front();
+            }
+            g.estimate_at = Some(Instant::now());
+        }
+        g.estimate = r;
     }
     pub fn set_frame(&self, f: FrameView) {
-        self.lock().frame = Some(f);
+        let mut g = self.lock();
+        g.frame = Some(f);
+        g.frame_at = Some(Instant::now());
     }
     pub fn healthy(&self) -> bool {
         self.lock().service.healthy
+    }
+    /// `/health`: 200 "ok" while healthy and not degraded, else 503 and why.
+    pub fn health_text(&self) -> (bool, String) {
+        let g = self.lock();
+        let s = &g.service;
+        if !s.healthy {
+            let stalled: Vec<String> = s
+                .stages
+                .iter()
+                .filter(|(_, st)| !st.healthy)
+                .map(|(name, st)| format!("{name} stalled {:.1} s", st.idle_s))
+                .collect();
+            return (false, format!("unhealthy: {}\n", stalled.join(", ")));
+        }
+        if !s.degraded.is_empty() {
+            return (false, format!("degraded: {}\n", s.degraded.join("; ")));
+        }
+        (true, "ok\n".into())
     }
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    /// `/state` as JSON.
+    /// `/state` as JSON: the service, the latest estimate and how old it is, the latest frame's
+    /// index, lock and age, and the last minute of the track (at most 300 points).
     pub fn state_json(&self) -> String {
         let g = self.lock();
-        serde_json::json!({ "service": g.service, "estimate": g.estimate }).to_string()
+        let age = |t: Option<Instant>| t.map(|t| t.elapsed().as_secs_f64());
+        let step = g.history.len().div_ceil(HISTORY_SENT).max(1);
+        let history: Vec<&TrackPoint> = g.history.iter().step_by(step).collect();
+        let frame = g.frame.as_ref().map(
+            |f| serde_json::json!({ "index": f.index, "lock": f.lock, "age_s": age(g.frame_at) }),
+        );
+        serde_json::json!({
+            "service": g.service,
+            "estimate": g.estimate,
+            "estimate_age_s": age(g.estimate_at),
+            "frame": frame,
+            "history": history,
+        })
+        .to_string()
     }
 
-    /// The latest frame as JPEG with the overlay, encoded once per frame.
-    pub fn jpeg(&self, quality: u8) -> Option<Arc<Vec<u8>>> {
-        let (index, image, det, rois) = {
+    /// The latest frame as JPEG with the overlay, encoded once per frame, with its index and
+    /// lock state.
+    pub fn jpeg(&self, quality: u8) -> Option<(Arc<Vec<u8>>, u64, &'static str)> {
+        let (index, image, det, rois, lock) = {
             let g = self.lock();
             let f = g.frame.as_ref()?;
             if let Some((i, j)) = &g.jpeg {
                 if *i == f.index {
-                    return Some(j.clone());
+                    return Some((j.clone(), f.index, f.lock));
                 }
             }
-            (f.index, f.image.clone(), f.detection, f.rois.clone())
+            (
+                f.index,
+                f.image.clone(),
+                f.detection,
+                f.rois.clone(),
+                f.lock,
+            )
         };
         let mut img = (*image).clone();
         for r in &rois {
-            draw_rect(&mut img, r, [255, 200, 0]);
+            overlay::draw_rect(&mut img, r, overlay::ROI);
         }
         if let Some(d) = det {
-            draw_ellipse(&mut img, &d, [255, 0, 255]);
+            overlay::draw_ellipse(&mut img, &d.ellipse, overlay::DETECTION);
         }
         let mut out = Vec::with_capacity(256 << 10);
         let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality);
         enc.encode_image(&img).ok()?;
         let out = Arc::new(out);
         self.lock().jpeg = Some((index, out.clone()));
-        Some(out)
-    }
-}
-
-fn put(img: &mut RgbImage, x: i64, y: i64, c: [u8; 3]) {
-    if x >= 0 && y >= 0 && (x as u32) < img.width() && (y as u32) < img.height() {
-        img.put_pixel(x as u32, y as u32, image::Rgb(c));
-    }
-}
-
-fn draw_rect(img: &mut RgbImage, r: &Roi, c: [u8; 3]) {
-    let (x0, y0) = (r.x as i64, r.y as i64);
-    let (x1, y1) = (x0 + r.w as i64 - 1, y0 + r.h as i64 - 1);
-    for t in 0..2 {
-        for x in x0..=x1 {
-            put(img, x, y0 + t, c);
-            put(img, x, y1 - t, c);
-        }
-        for y in y0..=y1 {
-            put(img, x0 + t, y, c);
-            put(img, x1 - t, y, c);
-        }
-    }
-}
-
-fn draw_ellipse(img: &mut RgbImage, d: &Detection, c: [u8; 3]) {
-    let e = &d.ellipse;
-    let n = ((e.a * 8.0) as usize).clamp(64, 4096);
-    let (s, co) = e.phi.sin_cos();
-    for k in 0..n {
-        let t = k as f64 / n as f64 * std::f64::consts::TAU;
-        let (x, y) = (e.a * t.cos(), e.b * t.sin());
-        let (u, v) = (e.u + x * co - y * s, e.v + x * s + y * co);
-        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (-1, 0), (0, -1)] {
-            put(img, u.round() as i64 + dx, v.round() as i64 + dy, c);
-        }
+        Some((out, index, lock))
     }
 }
 
@@ -235,16 +293,18 @@ fn respond(req: tiny_http::Request, board: &StatusBoard, q: u8) {
             .with_header(no_cache)
             .boxed(),
         (tiny_http::Method::Get, "/health") => {
-            let ok = board.healthy();
-            tiny_http::Response::from_string(if ok { "ok\n" } else { "unhealthy\n" })
+            let (ok, text) = board.health_text();
+            tiny_http::Response::from_string(text)
                 .with_status_code(if ok { 200 } else { 503 })
                 .with_header(header("Content-Type", "text/plain"))
                 .with_header(no_cache)
                 .boxed()
         }
         (tiny_http::Method::Get, "/frame.jpg") => match board.jpeg(q) {
-            Some(j) => tiny_http::Response::from_data(j.as_slice().to_vec())
+            Some((j, index, lock)) => tiny_http::Response::from_data(j.as_slice().to_vec())
                 .with_header(header("Content-Type", "image/jpeg"))
+                .with_header(header("X-Frame-Index", &index.to_string()))
+                .with_header(header("X-Frame-Lock", lock))
                 .with_header(no_cache)
                 .boxed(),
             None => tiny_http::Response::from_string("no frame yet\n")
@@ -262,6 +322,28 @@ fn respond(req: tiny_http::Request, board: &StatusBoard, q: u8) {
 mod tests {
     use super::*;
     use crate::types::Ellipse;
+
+    /// The track kept for the plots spans at most a minute and 1500 points; `/state` sends at
+    /// most 300 of them.
+    #[test]
+    fn the_track_history_is_bounded() {
+        let board = StatusBoard::default();
+        for i in 0..4000u64 {
+            let mut r = crate::output::sample_record(i);
+            r.t_mono_s = i as f64 * 0.02;
+            board.set_estimate(Some(r));
+        }
+        let n = board.lock().history.len();
+        let span = {
+            let g = board.lock();
+            g.history.back().unwrap().t_s - g.history.front().unwrap().t_s
+        };
+        assert!(n <= 1500 && span <= HISTORY_S, "{n} points over {span} s");
+        let v: serde_json::Value = serde_json::from_str(&board.state_json()).unwrap();
+        let sent = v["history"].as_array().unwrap().len();
+        assert!((200..=300).contains(&sent), "{sent} points sent");
+        assert!(v["estimate_age_s"].as_f64().unwrap() < 5.0);
+    }
 
     #[test]
     fn page_state_health_and_frame_over_http() {
@@ -300,8 +382,32 @@ mod tests {
                 w: 100,
                 h: 100,
             }],
+            lock: "locked",
         });
         assert_eq!(get("/health").unwrap().status(), 200);
+        // Degraded is a 503 that says why.
+        board.set_service(ServiceState {
+            healthy: true,
+            lock: "locked".into(),
+            degraded: vec!["falling behind: 90 % of frames skipped".into()],
+            ..Default::default()
+        });
+        match get("/health") {
+            Err(ureq::Error::StatusCode(503)) => {}
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(
+            board.health_text(),
+            (
+                false,
+                "degraded: falling behind: 90 % of frames skipped\n".to_string()
+            )
+        );
+        board.set_service(ServiceState {
+            healthy: true,
+            lock: "locked".into(),
+            ..Default::default()
+        });
         let mut page = get("/").unwrap();
         assert!(page
             .body_mut()
@@ -313,6 +419,9 @@ mod tests {
             serde_json::from_str(&st.body_mut().read_to_string().unwrap()).unwrap();
         assert_eq!(v["service"]["lock"], "locked");
         let mut fr = get("/frame.jpg").unwrap();
+        // The frame's own index and lock come with its pixels.
+        assert_eq!(fr.headers().get("X-Frame-Index").unwrap(), "1");
+        assert_eq!(fr.headers().get("X-Frame-Lock").unwrap(), "locked");
         let bytes = fr.body_mut().read_to_vec().unwrap();
         let dec = image::load_from_memory(&bytes).unwrap().to_rgb8();
         assert_eq!((dec.width(), dec.height()), (320, 240));

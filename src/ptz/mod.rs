@@ -179,6 +179,11 @@ pub trait PtzCamera: Send {
     fn protocol(&self) -> &'static str {
         "virtual"
     }
+    /// The pan and tilt ranges the protocol can address, radians (smaller first); an absolute
+    /// move beyond them is clamped to them. `None` where the camera states none.
+    fn range_rad(&self) -> Option<((f64, f64), (f64, f64))> {
+        None
+    }
     /// What the head does once `cmd` takes effect, with rates as the protocol encodes them
     /// (speed codes are coarse).
     fn motion_of(&self, cmd: &PtzCommand) -> Motion {
@@ -204,6 +209,9 @@ impl PtzCamera for Box<dyn PtzCamera> {
     }
     fn motion_of(&self, cmd: &PtzCommand) -> Motion {
         (**self).motion_of(cmd)
+    }
+    fn range_rad(&self) -> Option<((f64, f64), (f64, f64))> {
+        (**self).range_rad()
     }
 }
 

@@ -379,6 +379,13 @@ impl PtzCamera for PanasonicCamera {
     fn motion_of(&self, cmd: &PtzCommand) -> Motion {
         self.p.scale.quantized_motion(cmd)
     }
+
+    fn range_rad(&self) -> Option<((f64, f64), (f64, f64))> {
+        Some((
+            self.p.scale.pan.limits_rad(),
+            self.p.scale.tilt.limits_rad(),
+        ))
+    }
 }
 
 #[cfg(test)]

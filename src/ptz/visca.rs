@@ -711,6 +711,13 @@ impl PtzCamera for ViscaCamera {
     fn motion_of(&self, cmd: &PtzCommand) -> Motion {
         self.p.scale.quantized_motion(cmd)
     }
+
+    fn range_rad(&self) -> Option<((f64, f64), (f64, f64))> {
+        Some((
+            self.p.scale.pan.limits_rad(),
+            self.p.scale.tilt.limits_rad(),
+        ))
+    }
 }
 
 #[cfg(test)]

@@ -15,13 +15,16 @@ pub struct Slot {
 }
 
 impl Slot {
-    /// Puts the newest frame in, replacing (and counting) one the pipeline has not taken.
-    pub fn put(&self, f: Frame, pose: Option<PtzPose>) {
+    /// Puts the newest frame in, replacing (and counting) one the pipeline has not taken; true
+    /// when it replaced one.
+    pub fn put(&self, f: Frame, pose: Option<PtzPose>) -> bool {
         let mut g = self.frame.lock().unwrap_or_else(|e| e.into_inner());
-        if g.replace((f, pose)).is_some() {
+        let replaced = g.replace((f, pose)).is_some();
+        if replaced {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
         self.ready.notify_one();
+        replaced
     }
     pub fn is_full(&self) -> bool {
         self.frame

@@ -110,7 +110,7 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
             let files = crate::capture::files::FilesSource::open(path, *fps)
                 .map_err(|e| ServiceError::Config(format!("[source] path: {e}")))?;
             let first = files.entries()[0].path.clone();
-            let (w, h) = image::image_dimensions(&first)
+            let (w, h) = crate::capture::image_file::dimensions(&first)
                 .map_err(|e| ServiceError::Config(format!("{}: {e}", first.display())))?;
             let src = Paced {
                 inner: files,

@@ -30,6 +30,68 @@ struct Watch {
     was_healthy: bool,
     first_frame_logged: bool,
     camera_failing: bool,
+    behind: Behind,
+}
+
+/// Falling behind: the fraction of delivered frames that were never processed, over a window.
+struct Behind {
+    window_s: f64,
+    fraction: f64,
+    /// (time, frames processed, frames skipped), oldest first, spanning the window.
+    samples: std::collections::VecDeque<(f64, u64, u64)>,
+    /// The reason while degraded.
+    now: Option<String>,
+}
+
+impl Behind {
+    fn new(window_s: f64, fraction: f64) -> Self {
+        Behind {
+            window_s,
+            fraction,
+            samples: std::collections::VecDeque::new(),
+            now: None,
+        }
+    }
+
+    /// Takes the counters at `t`; returns a change of state: `Some(true)` fell behind (the
+    /// reason is in `now`), `Some(false)` keeping up again. Judged only once the samples span a
+    /// whole window (a slow first second is no fault) and frames came (a stalled source is the
+    /// capture stage's fault, not this).
+    fn update(&mut self, t: f64, processed: u64, skipped: u64) -> Option<bool> {
+        // A sample every quarter second bounds the queue at 4 per second of window.
+        if self.samples.back().is_none_or(|b| t - b.0 >= 0.25) {
+            self.samples.push_back((t, processed, skipped));
+        }
+        while self.samples.len() > 1 && t - self.samples[1].0 >= self.window_s {
+            self.samples.pop_front();
+        }
+        let &(t0, p0, s0) = self.samples.front()?;
+        let span = t - t0;
+        let (dp, ds) = (processed.saturating_sub(p0), skipped.saturating_sub(s0));
+        if span + 1e-9 < self.window_s || dp + ds == 0 {
+            return None;
+        }
+        let f = ds as f64 / (dp + ds) as f64;
+        // Degraded above the fraction, recovered only below half of it: no flapping at the edge.
+        let limit = if self.now.is_some() {
+            0.5 * self.fraction
+        } else {
+            self.fraction
+        };
+        if f > limit {
+            let was = self.now.is_some();
+            self.now = Some(format!(
+                "falling behind: {:.0} % of frames skipped over {:.0} s ({:.1} of {:.1} fps processed)",
+                100.0 * f,
+                span,
+                dp as f64 / span,
+                (dp + ds) as f64 / span
+            ));
+            (!was).then_some(true)
+        } else {
+            self.now.take().map(|_| false)
+        }
+    }
 }
 
 /// Tells systemd the service is ready, then supervises until `stop_signal` or the source ends.
@@ -67,6 +129,10 @@ pub fn supervise(
         was_healthy: true,
         first_frame_logged: false,
         camera_failing: false,
+        behind: Behind::new(
+            c.cfg.service.behind_window_s,
+            c.cfg.service.behind_skip_fraction,
+        ),
     };
     while !stop_signal.load(Ordering::Relaxed) && !c.telemetry.source_ended.load(Ordering::Relaxed)
     {
@@ -120,6 +186,17 @@ fn turn(
             w.first_frame_logged = true;
         }
     }
+    let processed = Telemetry::count(&c.telemetry.frames);
+    let skipped = Telemetry::count(&c.telemetry.skipped);
+    match w.behind.update(now, processed, skipped) {
+        Some(true) => log::log(
+            Level::Warning,
+            &format!("degraded: {}", w.behind.now.as_deref().unwrap_or_default()),
+        ),
+        Some(false) => log::log(Level::Notice, "keeping up again: every frame processed"),
+        None => {}
+    }
+    let degraded: Vec<String> = w.behind.now.iter().cloned().collect();
     let lock = g.mode.map(crate::output::lock_name).unwrap_or("starting");
     let cam = camera_state(w, worker, camera_name);
     let mut stages = std::collections::BTreeMap::new();
@@ -136,7 +213,9 @@ fn turn(
     board.set_service(ServiceState {
         fps: g.fps,
         lock: lock.to_string(),
-        frames: Telemetry::count(&c.telemetry.frames),
+        frames: processed,
+        skipped,
+        degraded: degraded.clone(),
         estimates: Telemetry::count(&c.telemetry.estimates),
         healthy,
         uptime_s: now - w.started,
@@ -158,6 +237,9 @@ fn turn(
     }
     if w.camera_failing {
         status.push_str(", camera not answering");
+    }
+    for d in &degraded {
+        status.push_str(&format!(", DEGRADED: {d}"));
     }
     if let Some(n) = c
         .health
@@ -204,5 +286,51 @@ fn camera_state(w: &mut Watch, worker: Option<&ThreadedWorker>, camera_name: &st
         )
     } else {
         camera_name.to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Behind;
+
+    /// 12.5 frames a second delivered; `processed_fps` of them processed, the rest skipped.
+    fn feed(b: &mut Behind, from_s: f64, to_s: f64, processed_fps: f64, counts: &mut (f64, f64)) {
+        let mut changes = Vec::new();
+        let mut t = from_s;
+        while t < to_s {
+            t += 0.05;
+            counts.0 += processed_fps * 0.05;
+            counts.1 += (12.5 - processed_fps) * 0.05;
+            if let Some(c) = b.update(t, counts.0 as u64, counts.1 as u64) {
+                changes.push((t, c));
+            }
+        }
+        assert!(changes.len() <= 1, "flapping: {changes:?}");
+    }
+
+    #[test]
+    fn falling_behind_is_judged_over_a_whole_window() {
+        let mut b = Behind::new(2.0, 0.5);
+        let mut counts = (0.0, 0.0);
+        // Keeping up: never degraded.
+        feed(&mut b, 0.0, 5.0, 12.5, &mut counts);
+        assert!(b.now.is_none());
+        // 1 fps of 12.5: degraded once the window holds mostly the slow part, and said why.
+        feed(&mut b, 5.0, 6.0, 1.0, &mut counts);
+        assert!(b.now.is_none(), "half a window is not enough: {:?}", b.now);
+        feed(&mut b, 6.0, 8.0, 1.0, &mut counts);
+        let why = b.now.clone().expect("degraded");
+        assert!(why.contains("92 % of frames skipped"), "{why}");
+        // 6 of 12.5 processed (52 % skipped) is above half the threshold: still degraded; 10 of
+        // 12.5 (20 % skipped) is below it: recovered.
+        feed(&mut b, 8.0, 11.0, 6.0, &mut counts);
+        assert!(b.now.is_some());
+        feed(&mut b, 11.0, 14.0, 10.0, &mut counts);
+        assert!(b.now.is_none(), "{:?}", b.now);
+        // A fraction of 1 never degrades.
+        let mut never = Behind::new(1.0, 1.0);
+        let mut counts = (0.0, 0.0);
+        feed(&mut never, 0.0, 5.0, 0.0, &mut counts);
+        assert!(never.now.is_none());
     }
 }

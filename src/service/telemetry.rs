@@ -26,6 +26,9 @@ pub struct Telemetry {
     /// Set by the capture thread when a finite source has no more frames.
     pub source_ended: AtomicBool,
     pub frames: AtomicU64,
+    /// Frames the source delivered that were not processed (gaps in the frame indices, frames
+    /// without a size or pose to process them with); replays count none.
+    pub skipped: AtomicU64,
     pub estimates: AtomicU64,
     pub log_lines: AtomicU64,
     gauges: Mutex<Gauges>,

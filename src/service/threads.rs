@@ -174,6 +174,9 @@ pub fn pipeline(
         hung: [false; 3],
     };
     let mut fps_ema = 0.0f64;
+    let mut at_rest_said = false;
+    let replay = matches!(c.cfg.source, SourceConfig::Files { .. });
+    let mut last_index: Option<u64> = None;
     let (width, height) = frame_size;
     while !t.stopping() {
         for s in [StageId::Detect, StageId::Control, StageId::Estimate] {
@@ -181,6 +184,19 @@ pub fn pipeline(
         }
         let Some((frame, recorded_pose)) = slot.take(Duration::from_millis(200)) else {
             continue;
+        };
+        // Frames the source delivered that are not processed: gaps in the indices (dropped by the
+        // driver or the simulator, replaced in the slot) and, below, frames taken but not
+        // processed. A recording's indices have the live run's gaps: a replay counts none.
+        if !replay {
+            if let Some(prev) = last_index {
+                let gap = frame.index.saturating_sub(prev + 1);
+                t.skipped.fetch_add(gap, Ordering::Relaxed);
+            }
+            last_index = Some(frame.index);
+        }
+        let skip = || {
+            t.skipped.fetch_add(1, Ordering::Relaxed);
         };
         if frame.image.width() != width || frame.image.height() != height {
             log::log_keyed(
@@ -193,24 +209,46 @@ pub fn pipeline(
                     frame.image.height()
                 ),
             );
+            skip();
             continue;
         }
-        let pose: Option<PtzPose> =
-            recorded_pose.or_else(|| worker.as_ref().and_then(|w| w.pose_at(frame.t_s)));
+        let pose: Option<PtzPose> = match (&worker, recorded_pose) {
+            (_, Some(p)) => Some(p),
+            (Some(w), None) => w.pose_at(frame.t_s),
+            // Plain images with no camera and no recorded pose: a camera at rest, said once.
+            (None, None) => {
+                if !at_rest_said {
+                    at_rest_said = true;
+                    log::log(
+                        Level::Notice,
+                        "the frames carry no PTZ pose and no camera is driven: the camera is \
+                         taken as at rest at pan 0°, tilt 0°, zoom state 0",
+                    );
+                }
+                Some(PtzPose::default())
+            }
+        };
         let Some(pose) = pose else {
             log::log_keyed(
                 Level::Warning,
                 "no-pose",
                 "no PTZ position yet: frames wait for the camera's first reply",
             );
+            skip();
             continue;
         };
         let step = pipeline.step_observed(&frame, &pose, &mut observer);
         submit(step.commands);
         match step.event {
             Some(LockEvent::Acquired) => log::log(Level::Notice, "marker acquired"),
-            Some(LockEvent::Reacquired) => log::log(Level::Notice, "marker re-acquired"),
-            Some(LockEvent::Lost) => log::log(Level::Notice, "marker lost: searching"),
+            // A marker at the edge of detection comes and goes many times a minute: the changes
+            // share one key, so they are counted rather than printed within the log's window.
+            Some(LockEvent::Reacquired) => {
+                log::log_keyed(Level::Notice, "lock-change", "marker re-acquired")
+            }
+            Some(LockEvent::Lost) => {
+                log::log_keyed(Level::Notice, "lock-change", "marker lost: searching")
+            }
             None => {}
         }
         fps_ema = if fps_ema == 0.0 {

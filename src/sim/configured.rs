@@ -71,7 +71,13 @@ pub fn from_config(cfg: &Config, written: &[String]) -> FromConfig {
                     "[source] repeat: the simulator flies the trajectory once (or --frames)".into(),
                 );
             }
-            for k in ["source_stall_s", "corrupt_frames", "hang_stage", "hang_s"] {
+            for k in [
+                "source_stall_s",
+                "marker_hidden_s",
+                "corrupt_frames",
+                "hang_stage",
+                "hang_s",
+            ] {
                 if has(&format!("source.faults.{k}")) {
                     out.unused.push(format!(
                         "[source.faults] {k}: a fault of the service's threads and capture; \

@@ -183,8 +183,13 @@ impl FrameSource for LiveSim {
             };
             let v0 = view(t_exp - exposure / 2.0);
             let v1 = view(t_exp + exposure / 2.0);
-            let r0 = self.robot(tt - exposure / 2.0);
-            let r1 = self.robot(tt + exposure / 2.0);
+            let mut r0 = self.robot(tt - exposure / 2.0);
+            let mut r1 = self.robot(tt + exposure / 2.0);
+            if Self::in_window(self.faults.marker_hidden_s, since_start) {
+                // Out of sight: behind the camera, in no view.
+                r0.position = [-1000.0, 0.0, 0.0];
+                r1.position = r0.position;
+            }
             let image = self.renderer.render(k, &v0, &v1, &r0, &r1);
             self.delivered += 1;
             return Ok(Some(Frame {

@@ -1,8 +1,9 @@
 //! PNG plots of a run (plotters, bitmap backend): estimated vs. true path, range over time, and
-//! 3D error over time per chain.
+//! 3D error over time per chain (the output chain and its baseline in front, the rest below).
 
 use super::out::OutError;
 use super::runner::SimRun;
+use crate::control::Mode;
 use crate::geometry;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -37,17 +38,6 @@ fn save(path: &Path, buf: Vec<u8>) -> Result<(), OutError> {
         image::RgbImage::from_raw(W, H, buf).ok_or_else(|| plot_err(path)("buffer size".into()))?;
     img.save(path).map_err(|e| plot_err(path)(e.to_string()))
 }
-
-const PALETTE: [RGBColor; 8] = [
-    RGBColor(230, 159, 0),
-    RGBColor(86, 180, 233),
-    RGBColor(0, 158, 115),
-    RGBColor(204, 121, 167),
-    RGBColor(213, 94, 0),
-    RGBColor(0, 114, 178),
-    RGBColor(120, 120, 120),
-    RGBColor(200, 40, 40),
-];
 
 fn bounds(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -147,10 +137,13 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
                     .label("camera")
                     .legend(|(x, y)| TriangleMarker::new((x + 10, y), 5, RED.filled()));
                 chart
-                    .draw_series(est.iter().map(|&q| Circle::new(q, 2, PALETTE[5].filled())))
+                    .draw_series(
+                        est.iter()
+                            .map(|&q| Circle::new(q, 2, CHAIN_COLOURS[0].filled())),
+                    )
                     .map_err(|e| plot_err(&p)(e.to_string()))?
                     .label(run.rows[out_chain].clone())
-                    .legend(|(x, y)| Circle::new((x + 10, y), 3, PALETTE[5].filled()));
+                    .legend(|(x, y)| Circle::new((x + 10, y), 3, CHAIN_COLOURS[0].filled()));
                 chart
                     .configure_series_labels()
                     .background_style(WHITE.mix(0.8))
@@ -165,8 +158,13 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
         written.push(p);
     }
 
-    // 2. Range over time (the paper's Fig. 8): truth, raw size-based ρ and the filters.
+    // 2. Range over time (the paper's Fig. 8) and 3. the 3D error over time: the output chain
+    // and its baseline in front of the truth, every other chain in a second panel; RMSE in the
+    // legend, values beyond the axis drawn at its edge as triangles, lock losses and zoom changes
+    // marked on the time axis.
     let t_end = run.frames.last().map(|f| f.t_s).unwrap_or(1.0).max(0.1);
+    let marks = Marks::of(run);
+    let front = front_chains(run, out_chain);
     let truth: Vec<(f64, f64)> = run
         .frames
         .iter()
@@ -174,126 +172,259 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
         .collect();
     let yr = bounds(truth.iter().map(|q| q.1));
     let yr = (yr.0 - 0.3 * (yr.1 - yr.0), yr.1 + 0.3 * (yr.1 - yr.0));
-    let mut series = vec![("truth".to_string(), BLACK, 2, truth)];
-    for (i, name) in run.rows.iter().enumerate() {
-        let pts = run
+    let range_of = |i: usize| -> (Vec<(f64, f64)>, f64) {
+        let pts: Vec<(f64, f64)> = run
             .frames
             .iter()
-            .filter_map(|f| {
-                f.estimates[i]
-                    .as_ref()
-                    .map(|e| (f.t_s, e.rho_m.clamp(yr.0, yr.1)))
-            })
+            .filter_map(|f| f.estimates[i].as_ref().map(|e| (f.t_s, e.rho_m)))
             .collect();
-        series.push((name.clone(), PALETTE[i % PALETTE.len()], 1, pts));
-    }
+        let errs = run.frames.iter().filter_map(|f| {
+            f.estimates[i]
+                .as_ref()
+                .map(|e| e.rho_m - geometry::norm(f.truth_m))
+        });
+        (pts, rms(errs))
+    };
     let p = dir.join("range.png");
-    time_chart(
+    two_panels(
         &p,
         &format!("{}: range ρ over time", run.scenario),
         "ρ (m)",
         t_end,
         yr,
-        series,
+        Some(("truth", truth)),
+        run,
+        &front,
+        range_of,
+        &marks,
     )?;
     written.push(p);
 
-    // 3. 3D error over time per chain.
-    let series: Vec<Series> = run
-        .rows
-        .iter()
-        .enumerate()
-        .map(|(i, name)| {
-            let pts = run
-                .frames
-                .iter()
-                .filter_map(|f| {
-                    f.estimates[i].as_ref().map(|e| {
-                        (
-                            f.t_s,
-                            geometry::norm(geometry::sub(e.position_m, f.truth_m)),
-                        )
-                    })
+    let error_of = |i: usize| -> (Vec<(f64, f64)>, f64) {
+        let pts: Vec<(f64, f64)> = run
+            .frames
+            .iter()
+            .filter_map(|f| {
+                f.estimates[i].as_ref().map(|e| {
+                    (
+                        f.t_s,
+                        geometry::norm(geometry::sub(e.position_m, f.truth_m)),
+                    )
                 })
-                .collect();
-            (name.clone(), PALETTE[i % PALETTE.len()], 1, pts)
-        })
-        .collect();
-    // Outliers of a struggling chain would flatten the others: cap the axis at 3 m.
-    let ymax = bounds(series.iter().flat_map(|s| s.3.iter().map(|q| q.1)))
-        .1
-        .min(3.0);
-    let series = series
-        .into_iter()
-        .map(|(n, c, w, pts)| {
-            (
-                n,
-                c,
-                w,
-                pts.into_iter().map(|(t, e)| (t, e.min(ymax))).collect(),
-            )
-        })
-        .collect();
+            })
+            .collect();
+        let r = rms(pts.iter().map(|q| q.1));
+        (pts, r)
+    };
+    // The axis shows the front chains' errors whole up to 3 m; what lies beyond is marked.
+    let ymax = front
+        .iter()
+        .flat_map(|&i| error_of(i).0.into_iter().map(|q| q.1))
+        .fold(0.1f64, f64::max)
+        .min(3.0)
+        * 1.05;
     let p = dir.join("error.png");
-    time_chart(
+    two_panels(
         &p,
-        &format!("{}: 3D error over time", run.scenario),
+        &format!("{}: 3D position error over time", run.scenario),
         "|error| (m)",
         t_end,
         (0.0, ymax),
-        series,
+        None,
+        run,
+        &front,
+        error_of,
+        &marks,
     )?;
     written.push(p);
     Ok(written)
 }
 
+/// Root mean square; NaN when empty.
+fn rms(v: impl Iterator<Item = f64>) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for x in v.filter(|x| x.is_finite()) {
+        s += x * x;
+        n += 1;
+    }
+    (s / n as f64).sqrt()
+}
+
+/// The chains drawn in front: the one that feeds the outputs and its baseline (BW 1 Hz).
+fn front_chains(run: &SimRun, out_chain: usize) -> Vec<usize> {
+    let mut v = vec![out_chain];
+    if let Some(b) = run.rows.iter().position(|r| r == "BW 1 Hz") {
+        if b != out_chain {
+            v.push(b);
+        }
+    }
+    v
+}
+
 /// One line of a chart: label, colour, stroke width, points.
 type Series = (String, RGBColor, u32, Vec<(f64, f64)>);
 
-/// A chart of series over time.
-fn time_chart(
+/// Times of lock losses and zoom changes, for the time axis.
+struct Marks {
+    lost: Vec<f64>,
+    zoom: Vec<f64>,
+}
+
+impl Marks {
+    fn of(run: &SimRun) -> Self {
+        let (mut lost, mut zoom) = (Vec::new(), Vec::new());
+        for w in run.frames.windows(2) {
+            if w[0].mode == Mode::Track && w[1].mode == Mode::Search {
+                lost.push(w[1].t_s);
+            }
+            let z = |f: &super::runner::FrameRecord| f.pose.map(|p| p.zoom_state);
+            if z(&w[0]).is_some() && z(&w[1]).is_some() && z(&w[0]) != z(&w[1]) {
+                zoom.push(w[1].t_s);
+            }
+        }
+        Marks { lost, zoom }
+    }
+}
+
+/// Twelve colours distinct from each other and from black (the truth): Okabe–Ito's eight, then
+/// four darker ones.
+const CHAIN_COLOURS: [RGBColor; 12] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+    RGBColor(150, 150, 150),
+    RGBColor(240, 228, 66),
+    RGBColor(120, 40, 140),
+    RGBColor(140, 80, 20),
+    RGBColor(30, 60, 110),
+    RGBColor(170, 20, 40),
+];
+
+/// A figure of two panels over time: the truth (if any) and the `front` chains on top, every
+/// other chain below, on one y range.
+#[allow(clippy::too_many_arguments)]
+fn two_panels(
     p: &Path,
     title: &str,
     y_desc: &str,
     t_end: f64,
     y_range: (f64, f64),
-    series: Vec<Series>,
+    truth: Option<(&str, Vec<(f64, f64)>)>,
+    run: &SimRun,
+    front: &[usize],
+    series_of: impl Fn(usize) -> (Vec<(f64, f64)>, f64),
+    marks: &Marks,
 ) -> Result<(), OutError> {
     let e = plot_err(p);
     let mut buf = vec![255u8; (W * H * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (W, H)).into_drawing_area();
         root.fill(&WHITE).map_err(|x| e(x.to_string()))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 24))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..t_end, y_range.0..y_range.1)
+        let root = root
+            .titled(title, ("sans-serif", 24))
             .map_err(|x| e(x.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc(y_desc)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
-        for (label, c, width, pts) in series {
-            chart
-                .draw_series(LineSeries::new(pts, c.stroke_width(width)))
-                .map_err(|x| e(x.to_string()))?
-                .label(label)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c));
+        let (top, bottom) = root.split_vertically((H as f64 * 0.55) as u32);
+        let colour = |i: usize| CHAIN_COLOURS[i % CHAIN_COLOURS.len()];
+        let label = |i: usize, r: f64| format!("{} (RMSE {r:.3} m)", run.rows[i]);
+        let mut upper: Vec<Series> = Vec::new();
+        if let Some((name, pts)) = truth {
+            upper.push((name.to_string(), BLACK, 2, pts));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
+        for &i in front {
+            let (pts, r) = series_of(i);
+            upper.push((label(i, r), colour(i), 2, pts));
+        }
+        let lower: Vec<Series> = (0..run.rows.len())
+            .filter(|i| !front.contains(i))
+            .map(|i| {
+                let (pts, r) = series_of(i);
+                (label(i, r), colour(i), 1, pts)
+            })
+            .collect();
+        let panels = [
+            (&top, upper, "output chain and its baseline"),
+            (&bottom, lower, "the other chains"),
+        ];
+        for (area, series, caption) in panels {
+            panel(area, caption, y_desc, t_end, y_range, series, marks).map_err(&e)?;
+        }
         root.present().map_err(|x| e(x.to_string()))?;
     }
     save(p, buf)
+}
+
+/// One panel: lines clipped to `y_range` (the clipped points drawn as triangles at the edge),
+/// lock losses as red and zoom changes as grey ticks along the bottom.
+fn panel(
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    caption: &str,
+    y_desc: &str,
+    t_end: f64,
+    y_range: (f64, f64),
+    series: Vec<Series>,
+    marks: &Marks,
+) -> Result<(), String> {
+    let s = |x: &dyn std::fmt::Display| x.to_string();
+    let (lo, hi) = y_range;
+    let clipped: usize = series
+        .iter()
+        .map(|q| q.3.iter().filter(|p| p.1 < lo || p.1 > hi).count())
+        .sum();
+    let caption = if clipped > 0 {
+        format!("{caption} ({clipped} values beyond the axis drawn at its edge as triangles)")
+    } else {
+        caption.to_string()
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 17))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..t_end, lo..hi)
+        .map_err(|x| s(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s); ticks: red = lock lost, grey = zoom change")
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|x| s(&x))?;
+    let tick = (hi - lo) * 0.04;
+    for (times, c) in [(&marks.zoom, RGBColor(150, 150, 150)), (&marks.lost, RED)] {
+        chart
+            .draw_series(
+                times
+                    .iter()
+                    .map(|&t| PathElement::new(vec![(t, lo), (t, lo + tick)], c.stroke_width(2))),
+            )
+            .map_err(|x| s(&x))?;
+    }
+    for (label, c, width, pts) in series {
+        let inside: Vec<(f64, f64)> = pts.iter().map(|&(t, v)| (t, v.clamp(lo, hi))).collect();
+        chart
+            .draw_series(LineSeries::new(inside, c.stroke_width(width)))
+            .map_err(|x| s(&x))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        chart
+            .draw_series(
+                pts.iter()
+                    .filter(|p| p.1 < lo || p.1 > hi)
+                    .map(|&(t, v)| TriangleMarker::new((t, v.clamp(lo, hi)), 5, c.filled())),
+            )
+            .map_err(|x| s(&x))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|x| s(&x))?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -71,6 +71,8 @@ pub struct SimOptions {
     pub config: Config,
     /// Keep the rendered frames (for `--save-frames`); costs memory.
     pub keep_frames: bool,
+    /// Draw the ROIs, the detected ellipse and the true ring on the kept frames.
+    pub overlay: bool,
     /// Drive the virtual head through the emulator of this protocol on loopback (`--ptz`).
     pub ptz_protocol: Option<EmulatedProtocol>,
     /// Simulated times [start, end) during which the camera answers nothing (fault runs).
@@ -93,6 +95,7 @@ impl Default for SimOptions {
             ptz: VirtualPtzParams::default(),
             config: Config::default(),
             keep_frames: false,
+            overlay: false,
             ptz_protocol: None,
             ptz_outage_s: None,
         }
@@ -172,6 +175,22 @@ pub struct PtzRunStats {
     /// Requests and faults seen by the emulator (absent in-process).
     pub emulator_requests: Option<u64>,
     pub emulator_paced_out: Option<u64>,
+}
+
+/// `--overlay`: the ROIs (yellow), the detection (magenta) and the true ring (cyan: a circle of
+/// the true projected diameter about the true centre) on a kept frame.
+fn draw_overlay(image: &mut RgbImage, rois: &[crate::types::Roi], rec: &FrameRecord) {
+    use crate::output::overlay;
+    for r in rois {
+        overlay::draw_rect(image, r, overlay::ROI);
+    }
+    if let Some((u, v, d)) = rec.truth_px {
+        let circle = crate::types::Ellipse::normalised(u, v, d / 2.0, d / 2.0, 0.0);
+        overlay::draw_ellipse(image, &circle, overlay::TRUTH);
+    }
+    if let Some(det) = &rec.detection {
+        overlay::draw_ellipse(image, &det.ellipse, overlay::DETECTION);
+    }
 }
 
 fn robot_pose(s: &Scenario, t: f64) -> RobotPose {
@@ -530,7 +549,11 @@ pub fn run(
         rec.pose = Some(pose);
         rec.windows = step.rois.len();
         if o.keep_frames {
-            saved.push((k, frame.image));
+            let mut image = frame.image;
+            if o.overlay {
+                draw_overlay(&mut image, &step.rois, &rec);
+            }
+            saved.push((k, image));
         }
         frames.push(rec);
         progress(k + 1, total);

@@ -6,6 +6,7 @@ Run: PTZLOC_BIN=target/debug/ptzloc python -m pytest -s tests/python/test_status
 """
 
 import json
+import os
 import shutil
 import struct
 import subprocess
@@ -14,6 +15,7 @@ import time
 import urllib.error
 import urllib.request
 from html.parser import HTMLParser
+from pathlib import Path
 
 import pytest
 
@@ -23,7 +25,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium or chromium-browser on PATH")
 
 FRAME_W, FRAME_H = 1920, 1080  # the simulator's frames
-SPANS = ("position", "lock", "fps", "zoom")
+SPANS = ("position", "lock", "fps", "zoom", "health", "age", "frames", "local", "messages", "frameinfo")
 
 
 def http_get(url, timeout=5.0):
@@ -80,20 +82,37 @@ class DomReader(HTMLParser):
         a = dict(attrs)
         if tag == "img" and a.get("id") == "frame":
             self.img = a
-        elif tag == "span":
+        elif tag in ("span", "pre"):
             sid = a.get("id")
             if sid in SPANS:
                 self.spans.setdefault(sid, "")
             self._open.append(sid if sid in SPANS else None)
 
     def handle_endtag(self, tag):
-        if tag == "span" and self._open:
+        if tag in ("span", "pre") and self._open:
             self._open.pop()
 
     def handle_data(self, data):
         for sid in self._open:
             if sid:
                 self.spans[sid] += data
+
+
+def chromium(url, budget_ms, timeout, *what):
+    """Headless Chromium on `url` with `what` (--dump-dom or --screenshot=PATH); (stdout, seconds)."""
+    with tempfile.TemporaryDirectory(prefix="ptzloc-chromium-") as profile:
+        cmd = [
+            CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+            "--no-first-run", "--no-default-browser-check", "--disable-extensions",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            f"--user-data-dir={profile}", f"--virtual-time-budget={budget_ms}",
+            "--window-size=1280,1700", "--hide-scrollbars", *what, url,
+        ]
+        t0 = time.monotonic()
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        took = time.monotonic() - t0
+    assert out.returncode == 0, f"chromium exit {out.returncode}\n{out.stderr[-3000:]}"
+    return out.stdout, took
 
 
 def dump_dom(url, budget_ms=6000, timeout=60):
@@ -162,7 +181,8 @@ def test_status_page_in_headless_chromium(tmp_path, start_service):
     assert page.img.get("data-loaded") == "1", (page.img, "the frame never loaded in the page")
     assert page.img.get("data-width") == str(FRAME_W), page.img
     assert page.img.get("data-height") == str(FRAME_H), page.img
-    assert "frame.jpg" in (page.img.get("src") or ""), page.img
+    # The frame comes by fetch() with its own index and lock (the lock shown is that frame's).
+    assert (page.img.get("data-index") or "").isdigit(), page.img
     missing = [s for s in SPANS if s not in page.spans]
     assert not missing, (f"no span id={missing}", dom[:3000])
     assert page.spans["lock"].strip(), ("the lock span is empty", page.spans)
@@ -175,3 +195,70 @@ def test_status_page_in_headless_chromium(tmp_path, start_service):
     )
     print("page:", {k: v.strip() for k, v in page.spans.items()},
           {k: v for k, v in page.img.items() if k.startswith("data-")})
+
+
+def test_status_page_while_locked_searching_and_falling_behind(tmp_path, start_service):
+    """Three states of one run, each read from the DOM and saved as a screenshot (to
+    $PTZLOC_SCREENSHOTS, else the test's folder): locked; searching after the ring went out of
+    sight (the last position marked stale); falling behind while the detect stage hangs (the
+    degraded state on the page and in /health)."""
+    port = free_tcp_port()
+    base = f"http://127.0.0.1:{port}"
+    shots = Path(os.environ.get("PTZLOC_SCREENSHOTS") or tmp_path)
+    shots.mkdir(parents=True, exist_ok=True)
+    cfg = base_config(tmp_path)
+    cfg["status"] = {"listen": f"127.0.0.1:{port}"}
+    # 720p frames: rendering 1080p beside Chromium on two cores would itself make the
+    # service fall behind, and this test wants that only while the detect stage hangs.
+    cfg["source"].update({"width": 1280, "height": 720})
+    cfg["source.faults"] = {
+        "marker_hidden_s": [12.0, 8.0],
+        "hang_stage": "detect",
+        "hang_s": [26.0, 8.0],
+    }
+    # Long enough a stall timeout that the hang is not a stall: only falling behind.
+    cfg["service"] = {"stall_timeout_s": 60.0, "behind_window_s": 3.0}
+    svc = start_service(cfg)
+
+    def state():
+        status, _, body = http_get(base + "/state")
+        return json.loads(body) if status == 200 else None
+
+    def page(name, want):
+        """Loads the page until `want(spans)` holds; the DOM and the screenshot come from one
+        Chromium run, so the picture shows the state the assertions read."""
+        t0 = time.monotonic()
+        path = shots / f"status-{name}.png"
+        while True:
+            svc.assert_running()
+            dom, _ = chromium(base + "/", 2500, 60, "--dump-dom", f"--screenshot={path}")
+            reader = DomReader()
+            reader.feed(dom)
+            spans = {k: v.strip() for k, v in reader.spans.items()}
+            if want(spans):
+                break
+            assert time.monotonic() - t0 < 40, (name, spans, svc.log_text(1500))
+        assert path.stat().st_size > 10_000, path
+        print(f"\n{name}: {path} ({path.stat().st_size / 1024:.0f} KiB); page {spans}")
+        return spans
+
+    poll(svc, lambda: (state() or {}).get("estimate") is not None, 20.0, "an estimate")
+    locked = page("locked", lambda s: s.get("lock") == "locked")
+    assert "stale" not in locked["age"], locked
+    assert "N " in locked["local"] and " E " in locked["local"] and " D " in locked["local"], locked
+
+    poll(svc, lambda: (state() or {}).get("service", {}).get("lock") == "searching", 30.0,
+         "searching once the ring is out of sight")
+    searching = page("searching", lambda s: s.get("lock") == "searching")
+    assert "stale" in searching["age"], searching
+    assert "marker lost" in searching["messages"], searching
+
+    _, behind_s = poll(svc, lambda: (state() or {}).get("service", {}).get("degraded"), 45.0,
+                       "the degraded state while detect hangs")
+    status, _, body = http_get(base + "/health")
+    assert status == 503 and body.startswith(b"degraded: falling behind"), (status, body)
+    behind = page("falling-behind", lambda s: s.get("health", "").startswith("degraded"))
+    assert "skipped" in behind["health"], behind
+    stop_s = svc.stop_cleanly()
+    print(f"degraded {behind_s:.1f} s after searching was seen; /health: {body.decode().strip()!r};"
+          f" SIGTERM → exit in {stop_s:.2f} s")

@@ -1,0 +1,245 @@
+//! The configuration loader: defaults, errors that place the key, what is refused.
+use super::*;
+
+#[test]
+fn empty_file_gives_the_defaults() {
+    let c = parse("", Path::new("x.toml")).unwrap();
+    assert_eq!(c, Config::default());
+    assert_eq!(c.detect.detector, DetectorKind::Traditional);
+    assert_eq!(c.zoom, ZoomTable::paper());
+    assert_eq!(c.controller, ControllerParams::default());
+    assert_eq!(c.detect.traditional, TraditionalParams::default());
+}
+
+#[test]
+fn the_printed_default_is_the_default() {
+    // Every key of the commented default is the value used when the key is absent.
+    let printed = parse(DEFAULT_CONFIG, Path::new("/x/default.toml")).unwrap();
+    let empty = parse("", Path::new("/x/empty.toml")).unwrap();
+    assert_eq!(printed, empty);
+}
+
+#[test]
+fn unknown_key_is_named_with_line_and_column() {
+    let text = "[controller]\nroi_px = 448\nzoom_rule = 3\n";
+    let e = parse(text, Path::new("site.toml")).unwrap_err().to_string();
+    assert!(e.starts_with("site.toml:3:1"), "{e}");
+    assert!(e.contains("zoom_rule"), "{e}");
+    let e = parse("[output.udpp]\ntarget = \"a:1\"\n", Path::new("s.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("udpp"), "{e}");
+}
+
+#[test]
+fn dotted_and_inline_keys_are_placed() {
+    let at = |text: &str| {
+        let e = parse(text, Path::new("d.toml")).unwrap_err().to_string();
+        e.split(": ").next().unwrap().to_string()
+    };
+    assert_eq!(at("# x\nfilter.particles = 3\n"), "d.toml:2:1");
+    assert_eq!(at("[detect]\n\ncnn.presence_threshold = 7\n"), "d.toml:3:1");
+    assert_eq!(
+        at("\nfilter = { kind = \"apf\", particles = 3 }\n"),
+        "d.toml:2:26"
+    );
+}
+
+#[test]
+fn a_real_camera_with_the_simulated_source_is_refused() {
+    let e = parse(
+        "[source]\nkind = \"sim\"\n[camera]\nurl = \"panasonic://10.0.0.9\"\n",
+        Path::new("c.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.starts_with("c.toml:4:1: [camera] url"), "{e}");
+    for ok in ["sim", "emulated:panasonic"] {
+        let text = format!("[source]\nkind = \"sim\"\n[camera]\nurl = \"{ok}\"\n");
+        assert!(parse(&text, Path::new("c.toml")).is_ok(), "{ok}");
+    }
+}
+
+#[test]
+fn errors_echo_a_bounded_value() {
+    let long = "x".repeat(100_000);
+    let e = parse(
+        &format!("[filter]\nkind = \"{long}\"\n"),
+        Path::new("l.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.len() < 400, "{} bytes", e.len());
+    assert!(
+        e.contains("more characters") && e.contains("l.toml:2:1"),
+        "{e}"
+    );
+    let e = parse(
+        &format!("[filter]\nparticles = \"{long}\"\n"),
+        Path::new("l.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.len() < 600, "{} bytes", e.len());
+}
+
+#[test]
+fn load_refuses_what_is_not_a_small_utf8_file() {
+    let dir = std::env::temp_dir().join(format!("ptzloc-load-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A device that never ends, and a folder: refused at once, nothing read.
+    for p in [Path::new("/dev/zero"), dir.as_path()] {
+        let e = load(p).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+    }
+    let big = dir.join("big.toml");
+    std::fs::write(&big, vec![b'#'; (MAX_CONFIG_BYTES + 1) as usize]).unwrap();
+    assert!(load(&big).unwrap_err().to_string().contains("at most"));
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, b"[filter]\nparticles = 100\nkind = \"a\xffpf\"\n").unwrap();
+    let e = load(&bad).unwrap_err().to_string();
+    assert!(e.contains("bad.toml:3:10") && e.contains("UTF-8"), "{e}");
+    #[cfg(unix)]
+    {
+        // A FIFO nobody writes would block a read for ever.
+        let fifo = dir.join("fifo.toml");
+        let ok = std::process::Command::new("mkfifo").arg(&fifo).status();
+        if ok.map(|s| s.success()).unwrap_or(false) {
+            let e = load(&fifo).unwrap_err().to_string();
+            assert!(e.contains("not a regular file"), "{e}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn wrong_type_and_out_of_range_are_named() {
+    let e = parse(
+        "[detect.traditional]\ngreen_min = \"high\"\n",
+        Path::new("a.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("a.toml:2:") && e.contains("invalid type"), "{e}");
+    let e = parse(
+        "# site\n[controller]\n\n  dead_band_deg = 45.0\n",
+        Path::new("a.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.starts_with("a.toml:4:3: [controller] dead_band_deg = 45"),
+        "{e}"
+    );
+    assert!(e.contains("0 to 20"), "{e}");
+    let e = parse(
+        "[detect.traditional]\nmin_axis_ratio = 2.0\n",
+        Path::new("a.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("a.toml:2:1") && e.contains("min_axis_ratio"),
+        "{e}"
+    );
+    let e = parse(
+        "[detect.cnn]\npresence_threshold = 1.5\n",
+        Path::new("a.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("a.toml:2:1: [detect.cnn] presence_threshold = 1.5") && e.contains("below 1"),
+        "{e}"
+    );
+    let e = parse("[marker]\ndiameter_m = -0.3\n", Path::new("a.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("a.toml:2:1: [marker] diameter_m = -0.3"), "{e}");
+    let e = parse("[source]\nkind = \"webcam\"\n", Path::new("a.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("kind = webcam") && e.contains("v4l2"), "{e}");
+    let e = parse("[output.udp]\ntarget = \"nowhere\"\n", Path::new("a.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("[output.udp] target = nowhere"), "{e}");
+}
+
+/// A recording made on the simulator replays with the file it was made with: a replay drives
+/// no camera, so `url = "sim"` is no error there; a live capture device still needs a camera.
+#[test]
+fn a_replay_accepts_the_simulators_camera_and_a_capture_device_does_not() {
+    for url in ["sim", "emulated:panasonic"] {
+        let text =
+            format!("[source]\nkind = \"files\"\npath = \"rec\"\n[camera]\nurl = \"{url}\"\n");
+        let c = parse(&text, Path::new("r.toml")).expect("a replay needs no camera");
+        assert_eq!(c.camera.url, url);
+        let live = text.replace("kind = \"files\"\npath = \"rec\"", "kind = \"v4l2\"");
+        let e = parse(&live, Path::new("r.toml")).unwrap_err().to_string();
+        assert!(
+            e.contains("[camera] url") && e.contains("kind = \"sim\""),
+            "{e}"
+        );
+    }
+}
+
+#[test]
+fn keys_of_another_source_kind_are_refused() {
+    let e = parse(
+        "[source]\nkind = \"sim\"\ndevice = \"/dev/video0\"\n",
+        Path::new("a.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("a.toml:3:1") && e.contains("device"), "{e}");
+    assert!(e.contains("v4l2"), "{e}");
+}
+
+#[test]
+fn paths_are_relative_to_the_file() {
+    let c = parse(
+        "[detect.cnn]\nmodel = \"m.onnx\"\n[output.log]\ndir = \"logs\"\n[source]\nkind = \"files\"\npath = \"rec\"\n",
+        Path::new("/etc/ptzloc/site.toml"),
+    )
+    .unwrap();
+    assert_eq!(
+        c.detect.cnn.model.unwrap(),
+        PathBuf::from("/etc/ptzloc/m.onnx")
+    );
+    assert_eq!(c.output.log.unwrap().dir, PathBuf::from("/etc/ptzloc/logs"));
+    match c.source {
+        SourceConfig::Files { path, .. } => assert_eq!(path, PathBuf::from("/etc/ptzloc/rec")),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn degrees_become_radians_and_zoom_table_is_checked() {
+    let c = parse(
+        "[site]\nheading_deg = 90\n[zoom]\nhfov_deg = [60, 30, 10]\n",
+        Path::new("a.toml"),
+    )
+    .unwrap();
+    assert!((c.site.heading_rad - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+    assert_eq!(c.zoom.hfov_rad.len(), 3);
+    assert!((c.zoom.hfov_rad[1] - 30f64.to_radians()).abs() < 1e-12);
+    let e = parse("[zoom]\nhfov_deg = [30, 40]\n", Path::new("a.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("hfov_deg") && e.contains("narrower"), "{e}");
+}
+
+#[test]
+fn shipped_sample_configs_parse() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("board");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let p = entry.unwrap().path();
+        if p.extension().is_some_and(|e| e == "toml") {
+            load(&p).unwrap_or_else(|e| panic!("{e}"));
+            n += 1;
+        }
+    }
+    assert!(n >= 2, "sample configurations under {}: {n}", dir.display());
+}
