@@ -274,7 +274,7 @@ fn notify_protocol_watchdog_stall_and_sigterm() {
     );
     let statuses = s.messages("STATUS=");
     assert!(
-        statuses.iter().any(|m| m.contains("STALLED")),
+        statuses.iter().any(|m| m.contains("STALLED: detect")),
         "{statuses:?}"
     );
     assert!(statuses.iter().any(|m| m.contains("fps")), "{statuses:?}");
@@ -732,4 +732,49 @@ fn sim_and_run_build_the_same_pipeline_from_one_file() {
     );
     assert_eq!(from_run["marker_diameter_m"], 0.25);
     assert_eq!(from_run["hfov_deg"].as_array().map(|a| a.len()), Some(3));
+}
+
+/// A notify socket that nobody reads fills after a few datagrams (net.unix.max_dgram_qlen): the
+/// service must drop notifications rather than block on them, and still stop at once on SIGTERM.
+#[test]
+fn a_notify_socket_nobody_reads_does_not_block_the_stop() {
+    let _one = serial();
+    let dir = tmp("deaf-notify");
+    let cfg = sim_config(&dir, "");
+    let sock_path = dir.join("deaf.sock");
+    let _deaf = UnixDatagram::bind(&sock_path).unwrap();
+    let mut child = Command::new(BIN)
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .env("NOTIFY_SOCKET", &sock_path)
+        .env("WATCHDOG_USEC", "100000")
+        .env_remove("WATCHDOG_PID")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("stderr.txt")).unwrap())
+        .spawn()
+        .unwrap();
+    // 3 s at a ping every 50 ms: far more datagrams than the queue holds.
+    std::thread::sleep(Duration::from_secs(3));
+    let t0 = Instant::now();
+    Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if t0.elapsed() > Duration::from_secs(5) {
+            let _ = child.kill();
+            panic!("did not stop within 5 s of SIGTERM");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let took = t0.elapsed().as_secs_f64();
+    let stderr = std::fs::read_to_string(dir.join("stderr.txt")).unwrap();
+    println!("deaf notify socket: SIGTERM → exit in {took:.2} s");
+    assert!(status.success(), "{stderr}");
+    assert!(took < 1.5, "stop took {took:.2} s\n{stderr}");
+    assert!(stderr.contains("notify socket is full"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

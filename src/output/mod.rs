@@ -65,6 +65,11 @@ pub trait Sink: Send {
     fn lines_logged(&self) -> Option<u64> {
         None
     }
+    /// Something the sink has to say once (a log that resumed after failed writes, and how many
+    /// records it lost); the output thread logs it.
+    fn take_notice(&mut self) -> Option<String> {
+        None
+    }
 }
 
 /// A non-blocking UDP socket on an ephemeral port of `target`'s address family (UDP JSON and

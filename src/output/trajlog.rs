@@ -28,6 +28,12 @@ pub struct TrajectoryLog {
     buf: Vec<u8>,
     /// Bytes in the file plus the buffer.
     size: u64,
+    /// Bytes of whole lines known to be in the file: a failed write is cut back to it.
+    committed: u64,
+    /// Records dropped by failed writes since the last successful one.
+    lost: u64,
+    lines_in_buf: u64,
+    notice: Option<String>,
     last_sync_s: f64,
     lines: u64,
     /// Bytes cut from a torn last line when the log was opened.
@@ -104,6 +110,10 @@ impl TrajectoryLog {
             file,
             buf: Vec::with_capacity(64 << 10),
             size,
+            committed: size,
+            lost: 0,
+            lines_in_buf: 0,
+            notice: None,
             last_sync_s: now_s,
             lines: 0,
             recovered_bytes,
@@ -112,6 +122,11 @@ impl TrajectoryLog {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    #[cfg(test)]
+    fn take_notice_for_test(&mut self) -> Option<String> {
+        self.notice.take()
     }
 
     /// Lines written since opening.
@@ -129,6 +144,7 @@ impl TrajectoryLog {
         self.size += line.len() as u64;
         self.buf.extend_from_slice(&line);
         self.lines += 1;
+        self.lines_in_buf += 1;
         self.tick(now_s)
     }
 
@@ -141,13 +157,40 @@ impl TrajectoryLog {
         Ok(())
     }
 
-    /// Writes the buffer and waits for the disk.
+    /// Writes the buffer and waits for the disk. A write that fails (a full disk) may have put
+    /// part of the buffer in the file: the file is cut back to its last whole line, the buffer's
+    /// records are dropped and counted, and the log goes on with the next ones, so no line is
+    /// ever torn or written twice. The first write that succeeds again leaves a notice with the
+    /// count.
     pub fn sync(&mut self) -> Result<(), OutputError> {
         if !self.buf.is_empty() {
-            self.file
-                .write_all(&self.buf)
-                .map_err(|e| OutputError::io(self.path.display(), e))?;
+            if let Err(e) = self.file.write_all(&self.buf) {
+                let cut = self.file.set_len(self.committed);
+                self.lost += self.lines_in_buf;
+                self.lines -= self.lines_in_buf;
+                self.buf.clear();
+                self.lines_in_buf = 0;
+                self.size = self.committed;
+                let mut msg = format!("{e}; {} record(s) lost so far", self.lost);
+                if let Err(c) = cut {
+                    msg.push_str(&format!(" (and the partial line could not be cut: {c})"));
+                }
+                return Err(OutputError::io(
+                    self.path.display(),
+                    std::io::Error::other(msg),
+                ));
+            }
+            self.committed += self.buf.len() as u64;
             self.buf.clear();
+            self.lines_in_buf = 0;
+            if self.lost > 0 {
+                self.notice = Some(format!(
+                    "{}: writing again; {} record(s) were lost while writes failed",
+                    self.path.display(),
+                    self.lost
+                ));
+                self.lost = 0;
+            }
         }
         self.file
             .sync_data()
@@ -178,6 +221,7 @@ impl TrajectoryLog {
             .map_err(|e| err(&self.path, e))?;
         sync_dir(&self.dir);
         self.size = 0;
+        self.committed = 0;
         Ok(())
     }
 }
@@ -197,6 +241,9 @@ impl super::Sink for TrajectoryLog {
     }
     fn close(&mut self) -> Result<(), OutputError> {
         self.sync()
+    }
+    fn take_notice(&mut self) -> Option<String> {
+        self.notice.take()
     }
     fn lines_logged(&self) -> Option<u64> {
         Some(self.lines())
@@ -341,5 +388,74 @@ mod tests {
         assert_eq!(read_records(&path).unwrap().len(), 1, "synced after 1 s");
         drop(log);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A full disk (a 64 KiB tmpfs, where this user may mount one): writes fail, the file keeps
+    /// only whole lines, and once space returns the log goes on and says how many were lost.
+    #[test]
+    fn a_full_disk_loses_records_but_never_tears_a_line() {
+        let dir = tmp("full-disk");
+        std::fs::create_dir_all(&dir).unwrap();
+        let mounted = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", "size=64k", "tmpfs"])
+            .arg(&dir)
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if !mounted {
+            println!("skipped: cannot mount a tmpfs here (not root, or no CAP_SYS_ADMIN)");
+            return;
+        }
+        let unmount = || {
+            let _ = std::process::Command::new("umount").arg(&dir).status();
+        };
+        // A filler takes half the space; the log fills the rest.
+        let filler = dir.join("filler");
+        std::fs::write(&filler, vec![0u8; 32 << 10]).unwrap();
+        let logdir = dir.join("log");
+        let mut log = TrajectoryLog::open(&logdir, 1 << 30, 2, 0.05, 0.0).unwrap();
+        let (mut written, mut failures) = (0u64, 0u64);
+        for i in 0..400u64 {
+            let t = i as f64 * 0.1;
+            if log.write(&rec(i), t).is_err() {
+                failures += 1;
+            }
+            written += 1;
+            if failures >= 3 {
+                break;
+            }
+        }
+        assert!(failures >= 3, "the disk never filled");
+        let torn = |p: &Path| {
+            let text = std::fs::read_to_string(p).unwrap();
+            assert!(text.is_empty() || text.ends_with('\n'), "a torn last line");
+            let mut n = 0u64;
+            for l in text.lines() {
+                serde_json::from_str::<Record>(l).unwrap_or_else(|e| panic!("{e}: {l}"));
+                n += 1;
+            }
+            n
+        };
+        let path = log.path().to_path_buf();
+        let while_full = torn(&path);
+        // Space returns: the next records are written whole, and the log says what it lost.
+        std::fs::remove_file(&filler).unwrap();
+        for i in 400..420u64 {
+            log.write(&rec(i), 100.0 + i as f64).unwrap();
+            written += 1;
+        }
+        log.sync().unwrap();
+        let notice = log.take_notice_for_test();
+        let lines = torn(&path);
+        unmount();
+        let _ = std::fs::remove_dir_all(&dir);
+        let lost = written - lines;
+        println!("full disk: {written} records, {lines} in the file, {lost} lost; {while_full} before space returned");
+        assert!(lines >= while_full + 20, "{lines} lines");
+        let notice = notice.expect("a notice once writing works again");
+        assert!(
+            notice.contains(&format!("{lost} record(s) were lost")),
+            "{notice} ({lost} lost)"
+        );
     }
 }

@@ -214,6 +214,9 @@ impl PanasonicCamera {
         let config = ureq::Agent::config_builder()
             .timeout_global(Some(Duration::from_secs_f64(p.timeout_s)))
             .http_status_as_error(false)
+            // A camera client follows no redirects: a camera never sends one, and following it
+            // would talk to another host (and blame this one for its failures).
+            .max_redirects(0)
             .build();
         use base64::Engine as _;
         let auth_header = p.auth.as_ref().map(|(u, pw)| {
@@ -261,6 +264,7 @@ impl PanasonicCamera {
     }
 
     fn http_get(&self, command: &str) -> Result<String, PtzError> {
+        const MAX_REPLY_BYTES: u64 = 64 << 10;
         let url = format!(
             "http://{}/cgi-bin/aw_ptz?cmd={}&res=1",
             self.p.address,
@@ -276,10 +280,28 @@ impl PanasonicCamera {
             other => PtzError::Io(format!("{}: {other}", self.p.address)),
         })?;
         let status = resp.status().as_u16();
-        let body = resp.body_mut().read_to_string().map_err(|e| match e {
-            ureq::Error::Timeout(_) => PtzError::Timeout { timeout_ms },
-            other => PtzError::Garbled(format!("reply body: {other}")),
-        })?;
+        if (300..400).contains(&status) {
+            let to = resp
+                .headers()
+                .get("location")
+                .and_then(|v| v.to_str().ok())
+                .map(|l| l.chars().take(200).collect::<String>())
+                .unwrap_or_default();
+            return Err(PtzError::Rejected(format!(
+                "HTTP {status} from {}: a redirect to {to:?}, not followed (a camera client follows none)",
+                self.p.address
+            )));
+        }
+        // A camera's reply is a few bytes: a longer one is not a camera's.
+        let body = resp
+            .body_mut()
+            .with_config()
+            .limit(MAX_REPLY_BYTES)
+            .read_to_string()
+            .map_err(|e| match e {
+                ureq::Error::Timeout(_) => PtzError::Timeout { timeout_ms },
+                other => PtzError::Garbled(format!("reply body: {other}")),
+            })?;
         match status {
             200 => Ok(body),
             401 | 403 => Err(PtzError::Rejected(format!(
@@ -432,5 +454,43 @@ mod tests {
         );
         assert!(parse_reply("").is_err());
         assert!(parse_reply("a\u{1}b").is_err());
+    }
+}
+
+#[cfg(test)]
+mod redirect_tests {
+    use super::*;
+    use std::io::{Read, Write};
+    use std::net::TcpListener;
+
+    /// A "camera" that answers every request with a redirect to another listener: the client
+    /// must not follow it (the other listener sees no connection) and must say why it failed.
+    #[test]
+    fn a_redirect_is_not_followed() {
+        let elsewhere = TcpListener::bind("127.0.0.1:0").unwrap();
+        elsewhere.set_nonblocking(true).unwrap();
+        let target = format!("http://{}/cgi-bin/aw_ptz", elsewhere.local_addr().unwrap());
+        let camera = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = camera.local_addr().unwrap().to_string();
+        std::thread::spawn(move || {
+            for s in camera.incoming().take(1) {
+                let mut s = s.unwrap();
+                let mut buf = [0u8; 2048];
+                let _ = s.read(&mut buf);
+                let reply = format!(
+                    "HTTP/1.1 302 Found\r\nLocation: {target}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+                );
+                let _ = s.write_all(reply.as_bytes());
+            }
+        });
+        let clock = Arc::new(crate::clock::MonotonicClock::new());
+        let mut cam = PanasonicCamera::new(PanasonicParams::new(&addr, 8), clock).unwrap();
+        let e = cam.query().unwrap_err().to_string();
+        assert!(e.contains("302") && e.contains("not followed"), "{e}");
+        std::thread::sleep(Duration::from_millis(100));
+        assert!(
+            elsewhere.accept().is_err(),
+            "the client followed the redirect"
+        );
     }
 }

@@ -12,13 +12,50 @@ use std::time::Duration;
 
 /// Sends a notification to systemd (nothing outside systemd); a failure is logged once a window.
 pub fn notify(states: &[sd_notify::NotifyState]) {
-    if let Err(e) = sd_notify::notify(states) {
-        log::log_keyed(
+    match send_notify(states) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => log::log_keyed(
+            Level::Warning,
+            "notify",
+            "systemd's notify socket is full (nobody reads it): a notification was dropped",
+        ),
+        Err(e) => log::log_keyed(
             Level::Warning,
             "notify",
             &format!("cannot notify systemd: {e}"),
-        );
+        ),
     }
+}
+
+/// sd_notify's datagram to `$NOTIFY_SOCKET` (a path, or `@name` in the abstract namespace), sent
+/// without blocking: a manager that reads nothing fills the socket's queue, and a blocking send
+/// would then hold the supervisor (and SIGTERM's handling) for as long. sd-notify's own `notify`
+/// sends blocking, so only the message text (its `Display`) is taken from it.
+fn send_notify(states: &[sd_notify::NotifyState]) -> std::io::Result<()> {
+    use std::os::unix::ffi::OsStrExt;
+    use std::os::unix::net::UnixDatagram;
+    let Some(path) = std::env::var_os("NOTIFY_SOCKET").filter(|p| !p.is_empty()) else {
+        return Ok(());
+    };
+    let msg: String = states.iter().map(|s| format!("{s}\n")).collect();
+    let sock = UnixDatagram::unbound()?;
+    sock.set_nonblocking(true)?;
+    let sent = match path.as_bytes().strip_prefix(b"@") {
+        #[cfg(target_os = "linux")]
+        Some(name) => {
+            use std::os::linux::net::SocketAddrExt;
+            let addr = std::os::unix::net::SocketAddr::from_abstract_name(name)?;
+            sock.send_to_addr(msg.as_bytes(), &addr)?
+        }
+        _ => sock.send_to(msg.as_bytes(), &path)?,
+    };
+    if sent != msg.len() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::WriteZero,
+            "incomplete notify datagram",
+        ));
+    }
+    Ok(())
 }
 
 /// The supervisor's memory between turns.
@@ -196,7 +233,13 @@ fn turn(
         Some(false) => log::log(Level::Notice, "keeping up again: every frame processed"),
         None => {}
     }
-    let degraded: Vec<String> = w.behind.now.iter().cloned().collect();
+    let g = c.telemetry.gauges();
+    let mut degraded: Vec<String> = w.behind.now.iter().cloned().collect();
+    degraded.extend(
+        g.output_faults
+            .iter()
+            .map(|f| format!("output failing: {f}")),
+    );
     let lock = g.mode.map(crate::output::lock_name).unwrap_or("starting");
     let cam = camera_state(w, worker, camera_name);
     let mut stages = std::collections::BTreeMap::new();
@@ -233,7 +276,8 @@ fn turn(
             .unwrap_or_else(|| "?".into())
     );
     if !healthy {
-        status.push_str(", STALLED");
+        let stalled: Vec<&str> = report.iter().filter(|r| !r.2).map(|r| r.0).collect();
+        status.push_str(&format!(", STALLED: {}", stalled.join(", ")));
     }
     if w.camera_failing {
         status.push_str(", camera not answering");

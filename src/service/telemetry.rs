@@ -16,6 +16,8 @@ pub struct Gauges {
     pub zoom_state: Option<u8>,
     /// What the frame source says about itself.
     pub source_status: String,
+    /// Outputs whose last write failed: "name: error".
+    pub output_faults: Vec<String>,
 }
 
 /// Shared by every thread of one run.

@@ -29,6 +29,14 @@ pub struct Common {
     pub cfg: Arc<Config>,
 }
 
+impl Common {
+    /// The longest a loop waits for work in one turn: a quarter of the stall timeout (at most
+    /// 200 ms), so that a loop that waits is never mistaken for one that is stuck.
+    pub fn turn(&self) -> Duration {
+        Duration::from_secs_f64((self.cfg.service.stall_timeout_s / 4.0).clamp(0.01, 0.2))
+    }
+}
+
 /// A stuck stage for fault runs: sleeps through the configured window once (no beats meanwhile).
 fn maybe_hang(cfg: &Config, stage: StageId, clock: &dyn Clock, done: &mut bool, stop: &AtomicBool) {
     if *done {
@@ -66,7 +74,7 @@ pub fn capture(c: Common, mut source: Box<dyn FrameSource>, slot: Arc<Slot>, rep
     while !t.stopping() {
         health.beat(StageId::Capture);
         maybe_hang(&c.cfg, StageId::Capture, clock, &mut hung, &t.stop);
-        match source.next_frame(Duration::from_millis(200)) {
+        match source.next_frame(c.turn()) {
             Ok(Some(f)) => {
                 quiet_since = clock.now();
                 let pose = source.pose();
@@ -182,7 +190,7 @@ pub fn pipeline(
         for s in [StageId::Detect, StageId::Control, StageId::Estimate] {
             c.health.beat(s);
         }
-        let Some((frame, recorded_pose)) = slot.take(Duration::from_millis(200)) else {
+        let Some((frame, recorded_pose)) = slot.take(c.turn()) else {
             continue;
         };
         // Frames the source delivered that are not processed: gaps in the indices (dropped by the
@@ -316,9 +324,32 @@ pub fn output(c: Common, mut sinks: Vec<Box<dyn Sink>>, rx: mpsc::Receiver<Proce
         );
     };
     let mut hung = false;
+    // The sinks whose last call failed, and how: a health fault until the sink succeeds again.
+    let mut failing: std::collections::BTreeMap<&'static str, String> = Default::default();
+    let mut settle = |sink: &mut dyn Sink, r: Result<(), crate::output::OutputError>| {
+        let name = sink.name();
+        match r {
+            Ok(()) => {
+                failing.remove(name);
+            }
+            Err(e) => {
+                failing.insert(name, e.to_string());
+                report(sink, e);
+            }
+        }
+        if let Some(n) = sink.take_notice() {
+            log::log(Level::Notice, &format!("{name}: {n}"));
+        }
+        let faults: Vec<String> = failing.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+        t.update(|g| {
+            if g.output_faults != faults {
+                g.output_faults = faults;
+            }
+        });
+    };
     loop {
         c.health.beat(StageId::Output);
-        let msg = rx.recv_timeout(Duration::from_millis(100));
+        let msg = rx.recv_timeout(c.turn().min(Duration::from_millis(100)));
         let now = clock.now();
         match msg {
             Ok(mut p) => {
@@ -328,9 +359,8 @@ pub fn output(c: Common, mut sinks: Vec<Box<dyn Sink>>, rx: mpsc::Receiver<Proce
                     t.estimates.fetch_add(1, Ordering::Relaxed);
                 }
                 for s in sinks.iter_mut() {
-                    if let Err(e) = s.record(&p.frame, now) {
-                        report(s.as_ref(), e);
-                    }
+                    let r = s.record(&p.frame, now);
+                    settle(s.as_mut(), r);
                 }
                 let logged = sinks.iter().filter_map(|s| s.lines_logged()).sum();
                 t.log_lines.store(logged, Ordering::Relaxed);
@@ -339,9 +369,8 @@ pub fn output(c: Common, mut sinks: Vec<Box<dyn Sink>>, rx: mpsc::Receiver<Proce
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
         }
         for s in sinks.iter_mut() {
-            if let Err(e) = s.tick(now) {
-                report(s.as_ref(), e);
-            }
+            let r = s.tick(now);
+            settle(s.as_mut(), r);
         }
     }
     for s in sinks.iter_mut() {
