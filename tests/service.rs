@@ -778,3 +778,81 @@ fn a_notify_socket_nobody_reads_does_not_block_the_stop() {
     assert!(stderr.contains("notify socket is full"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A stalled output stage (hung for 4 s) costs frames' outputs, not memory: the queue to it is
+/// bounded, the drops are logged, and the run's peak RSS stays that of a healthy run.
+#[test]
+fn a_stalled_output_stage_is_bounded() {
+    let _one = serial();
+    let dir = tmp("stalled-output");
+    let cfg = sim_config_service(
+        &dir,
+        "[source.faults]\nhang_stage = \"output\"\nhang_s = [2.0, 4.0]\n",
+        "",
+    );
+    // The stall timeout (1 s) is shorter than the hang: the watchdog would stop too; here only
+    // the memory and the log are checked.
+    let mut s = Service::start(&dir, &cfg, 0);
+    s.sleep_until(7.0);
+    let (code, _) = s.terminate();
+    let stderr = s.stderr();
+    assert_eq!(code, 0, "{stderr}");
+    assert!(stderr.contains("the output stage is behind"), "{stderr}");
+    let summary = summary_line(&stderr);
+    let rss: f64 = summary
+        .rsplit("peak RSS ")
+        .next()
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no peak RSS in {summary}"));
+    println!("stalled output for 4 s: {summary}");
+    // 16 queued 1080p frames are ~100 MB; an unbounded queue held ~40 frames (~250 MB) more.
+    assert!(rss < 400.0, "peak RSS {rss} MiB");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The UDP JSON output, received: one datagram per estimate, each the trajectory log's record
+/// of the same frame (the same keys, the same values).
+#[test]
+fn udp_datagrams_are_the_logs_records() {
+    let _one = serial();
+    let dir = tmp("udp-out");
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    rx.set_read_timeout(Some(Duration::from_millis(200)))
+        .unwrap();
+    let cfg = sim_config(
+        &dir,
+        &format!("[output.udp]\ntarget = \"{}\"\n", rx.local_addr().unwrap()),
+    );
+    let mut s = Service::start(&dir, &cfg, 0);
+    let mut got: Vec<serde_json::Value> = Vec::new();
+    let t0 = Instant::now();
+    let mut buf = vec![0u8; 65536];
+    while got.len() < 20 && t0.elapsed() < Duration::from_secs(20) {
+        if let Ok(n) = rx.recv(&mut buf) {
+            let v: serde_json::Value = serde_json::from_slice(&buf[..n])
+                .unwrap_or_else(|e| panic!("datagram is not JSON: {e}"));
+            got.push(v);
+        }
+    }
+    let (code, _) = s.terminate();
+    assert_eq!(code, 0, "{}", s.stderr());
+    assert!(
+        got.len() >= 20,
+        "{} datagrams in 20 s\n{}",
+        got.len(),
+        s.stderr()
+    );
+    let logged = log_lines(&dir);
+    let mut matched = 0;
+    for d in &got {
+        let l = logged
+            .iter()
+            .find(|l| l["frame_index"] == d["frame_index"])
+            .unwrap_or_else(|| panic!("datagram of frame {} not in the log", d["frame_index"]));
+        assert_eq!(d, l, "datagram and log line differ");
+        matched += 1;
+    }
+    println!("UDP: {matched} datagrams, each equal to the log's record of its frame");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -245,6 +245,8 @@ pub struct ServiceConfig {
     /// Above this fraction skipped over the window the service is degraded ("falling behind"):
     /// `/health` 503, `STATUS=` and the page say so. 1 never.
     pub behind_skip_fraction: f64,
+    /// `run --record` stops below this much free space (MiB) on its disk, before the log's.
+    pub record_min_free_mb: u64,
     /// Where logs and recordings go when the sections name no folder.
     pub state_dir: PathBuf,
 }

@@ -56,6 +56,7 @@ impl From<&Config> for RawConfig {
                 stall_timeout_s: Some(c.service.stall_timeout_s),
                 behind_window_s: Some(c.service.behind_window_s),
                 behind_skip_fraction: Some(c.service.behind_skip_fraction),
+                record_min_free_mb: Some(c.service.record_min_free_mb),
                 state_dir: Some(c.service.state_dir.clone()),
             },
         }

@@ -216,6 +216,8 @@ pub struct RawService {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub behind_skip_fraction: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    pub record_min_free_mb: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub state_dir: Option<PathBuf>,
 }
 
@@ -746,6 +748,18 @@ impl RawService {
                 |v| v > 0.0 && v <= 1.0,
                 "above 0 and at most 1 (1: never degraded)",
             )?,
+            record_min_free_mb: {
+                let v = sv.record_min_free_mb.unwrap_or(256);
+                if v > 1 << 24 {
+                    return Err(Invalid::new(
+                        "service",
+                        "record_min_free_mb",
+                        v,
+                        "0 to 16777216 MiB",
+                    ));
+                }
+                v
+            },
             state_dir,
         };
         Ok(service)

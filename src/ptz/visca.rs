@@ -498,6 +498,15 @@ impl ViscaLink for UdpLink {
                                 return Ok(r);
                             }
                         }
+                        Ok((TYPE_CONTROL, p)) if p.starts_with(&[0x0F, 0x02]) => {
+                            // ERROR 0F02: abnormality in the message (its type or length) —
+                            // not a sequence problem, and resetting would not cure it.
+                            return Err(PtzError::Rejected(format!(
+                                "camera reports an abnormal message (control error {}: message \
+                                 type or length)",
+                                hex(&p)
+                            )));
+                        }
                         Ok((TYPE_CONTROL, p)) if p.first() == Some(&0x0F) => {
                             // ERROR 0F01: abnormal sequence number. Reset and send afresh.
                             self.seq_errors += 1;
@@ -811,5 +820,34 @@ mod tests {
             },
             true
         ));
+    }
+
+    /// A camera answering control error 0F 02 (abnormal message) is reported as that, not as a
+    /// sequence problem, and the link does not reset over it.
+    #[test]
+    fn control_error_0f02_is_an_abnormal_message() {
+        let cam = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let addr = cam.local_addr().unwrap();
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 64];
+            while let Ok((n, from)) = cam.recv_from(&mut buf) {
+                let seq = u32::from_be_bytes([buf[4], buf[5], buf[6], buf[7]]);
+                let ptype = u16::from_be_bytes([buf[0], buf[1]]);
+                // RESET is acknowledged; every other message is "abnormal".
+                let reply = if ptype == TYPE_CONTROL && n == 9 && buf[8] == 0x01 {
+                    ip_packet(TYPE_CONTROL_REPLY, seq, &[0x01])
+                } else {
+                    ip_packet(TYPE_CONTROL, seq, &[0x0F, 0x02])
+                };
+                let _ = cam.send_to(&reply, from);
+            }
+        });
+        let clock = Arc::new(crate::clock::MonotonicClock::new());
+        let mut c = ViscaCamera::udp(ViscaParams::new(8), addr, clock).unwrap();
+        let e = c.query().unwrap_err().to_string();
+        assert!(
+            e.contains("abnormal message") && !e.contains("sequence"),
+            "{e}"
+        );
     }
 }

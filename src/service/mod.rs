@@ -119,7 +119,10 @@ fn open_sinks(cfg: &Config, opts: &RunOptions, clock: &dyn Clock) -> Result<Outp
         sinks.push(Box::new(MavlinkSink::open(m).map_err(|e| start(&e))?));
     }
     if let Some(d) = &opts.record {
-        sinks.push(Box::new(recorder::Recorder::open(d)?));
+        sinks.push(Box::new(recorder::Recorder::open(
+            d,
+            cfg.service.record_min_free_mb,
+        )?));
     }
     let board = StatusBoard::default();
     sinks.push(Box::new(board.clone()));
@@ -146,6 +149,9 @@ fn spawn(name: &str, f: impl FnOnce() + Send + 'static) -> Result<JoinHandle<()>
         .spawn(f)
         .map_err(|e| ServiceError::Start(format!("{name} thread: {e}")))
 }
+
+/// Processed frames waiting for the output stage, at most (about 1.3 s at 12.5 fps).
+pub const OUTPUT_QUEUE: usize = 16;
 
 /// Runs the service until SIGTERM/SIGINT (or the end of a finite source).
 pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
@@ -210,7 +216,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
         cfg: Arc::new(cfg),
     };
     let slot = Arc::new(slot::Slot::default());
-    let (out_tx, out_rx) = mpsc::channel();
+    let (out_tx, out_rx) = mpsc::sync_channel(OUTPUT_QUEUE);
     let capture = {
         let (c, slot, source) = (common.clone(), slot.clone(), built.source);
         spawn("capture", move || threads::capture(c, source, slot, replay))?
@@ -270,12 +276,15 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
     log::log(
         Level::Info,
         &format!(
-            "stopped in {:.2} s: {} frames, {} estimates, {} log lines, {} frames replaced before processing, peak RSS {}",
+            "stopped in {:.2} s: {} frames, {} estimates, {} log lines, {} frames skipped \
+             ({} replaced in the slot), {} frames' outputs dropped, peak RSS {}",
             summary.stop_took_s,
             summary.frames,
             summary.estimates,
             summary.log_lines,
+            Telemetry::count(&t.skipped),
             slot.dropped(),
+            Telemetry::count(&t.output_dropped),
             summary
                 .peak_rss_mib
                 .map(|m| format!("{m:.0} MiB"))

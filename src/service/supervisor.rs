@@ -68,6 +68,8 @@ struct Watch {
     first_frame_logged: bool,
     camera_failing: bool,
     behind: Behind,
+    /// Frames whose outputs were dropped so far, and when that count last grew.
+    output_dropped: (u64, f64),
 }
 
 /// Falling behind: the fraction of delivered frames that were never processed, over a window.
@@ -170,6 +172,7 @@ pub fn supervise(
             c.cfg.service.behind_window_s,
             c.cfg.service.behind_skip_fraction,
         ),
+        output_dropped: (0, f64::NEG_INFINITY),
     };
     while !stop_signal.load(Ordering::Relaxed) && !c.telemetry.source_ended.load(Ordering::Relaxed)
     {
@@ -240,6 +243,15 @@ fn turn(
             .iter()
             .map(|f| format!("output failing: {f}")),
     );
+    let dropped = Telemetry::count(&c.telemetry.output_dropped);
+    if dropped > w.output_dropped.0 {
+        w.output_dropped = (dropped, now);
+    }
+    if now - w.output_dropped.1 < c.cfg.service.behind_window_s {
+        degraded.push(format!(
+            "the output stage is behind: {dropped} frames' outputs dropped so far"
+        ));
+    }
     let lock = g.mode.map(crate::output::lock_name).unwrap_or("starting");
     let cam = camera_state(w, worker, camera_name);
     let mut stages = std::collections::BTreeMap::new();

@@ -32,6 +32,8 @@ pub struct Telemetry {
     /// without a size or pose to process them with); replays count none.
     pub skipped: AtomicU64,
     pub estimates: AtomicU64,
+    /// Processed frames whose outputs were dropped because the output stage's queue was full.
+    pub output_dropped: AtomicU64,
     pub log_lines: AtomicU64,
     gauges: Mutex<Gauges>,
 }

@@ -164,7 +164,7 @@ pub fn pipeline(
     slot: Arc<Slot>,
     worker: Option<Arc<ThreadedWorker>>,
     frame_size: (u32, u32),
-    out: mpsc::Sender<Processed>,
+    out: mpsc::SyncSender<Processed>,
     process_start: Instant,
 ) {
     let t = &c.telemetry;
@@ -287,8 +287,22 @@ pub fn pipeline(
             estimate: step.estimate,
             reset_counter: step.reset_counter,
         };
-        if out.send(p).is_err() {
-            break;
+        // The queue to the outputs is bounded (a 1080p frame is 6 MB): a stalled output stage
+        // costs frames, never memory.
+        match out.try_send(p) {
+            Ok(()) => {}
+            Err(mpsc::TrySendError::Full(_)) => {
+                let n = t.output_dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                log::log_keyed(
+                    Level::Warning,
+                    "output-full",
+                    &format!(
+                        "the output stage is behind: frame {}'s outputs dropped ({n} so far)",
+                        frame.index
+                    ),
+                );
+            }
+            Err(mpsc::TrySendError::Disconnected(_)) => break,
         }
     }
     // Rate commands are never left running.
