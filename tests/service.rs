@@ -856,3 +856,79 @@ fn udp_datagrams_are_the_logs_records() {
     println!("UDP: {matched} datagrams, each equal to the log's record of its frame");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Out of file descriptors (prlimit's soft limit of 96, 200 connections held): accepting pauses
+/// and goes on, and once the connections close /health answers again (tiny_http's accept loop
+/// ended for good on the first error).
+#[test]
+fn the_status_page_survives_running_out_of_file_descriptors() {
+    use std::io::Write as _;
+    let _one = serial();
+    if Command::new("prlimit").arg("--version").output().is_err() {
+        println!("skipped: no prlimit");
+        return;
+    }
+    let dir = tmp("fd-exhaustion");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let cfg = sim_config(
+        &dir,
+        &format!("[status]\nlisten = \"127.0.0.1:{port}\"\nmax_connections = 400\n"),
+    );
+    let mut child = Command::new("prlimit")
+        .args(["--nofile=96:96", "--"])
+        .arg(BIN)
+        .args(["run", "--config"])
+        .arg(&cfg)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("stderr.txt")).unwrap())
+        .spawn()
+        .unwrap();
+    let health = || -> Option<String> {
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+        s.set_read_timeout(Some(Duration::from_secs(2))).ok()?;
+        s.write_all(b"GET /health HTTP/1.1\r\n\r\n").ok()?;
+        let mut out = String::new();
+        let _ = s.read_to_string(&mut out);
+        out.lines().next().map(|l| l.to_string())
+    };
+    let t0 = Instant::now();
+    while health().is_none() && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let mut held = Vec::new();
+    for _ in 0..200 {
+        if let Ok(s) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+            held.push(s);
+        }
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    drop(held);
+    let t1 = Instant::now();
+    let mut answer = None;
+    while t1.elapsed() < Duration::from_secs(10) {
+        answer = health();
+        if answer.as_deref().is_some_and(|l| l.starts_with("HTTP/1.1")) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let took = t1.elapsed().as_secs_f64();
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    let _ = child.wait();
+    let stderr = std::fs::read_to_string(dir.join("stderr.txt")).unwrap();
+    println!(
+        "after fd exhaustion /health answered {answer:?} {took:.2} s after the connections closed"
+    );
+    assert!(
+        answer.as_deref().is_some_and(|l| l.starts_with("HTTP/1.1")),
+        "no answer after the connections closed\n{stderr}"
+    );
+    assert!(stderr.contains("cannot accept a connection"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -232,6 +232,12 @@ pub struct OutputConfig {
 pub struct StatusConfig {
     pub listen: SocketAddr,
     pub jpeg_quality: u8,
+    /// Connections held at once; when full, the one waiting longest for its request is closed.
+    pub max_connections: usize,
+    /// The most bytes of a request's line and headers (else 431).
+    pub max_header_bytes: usize,
+    /// A connection's whole life: its request must arrive and its response be read within this.
+    pub idle_timeout_s: f64,
 }
 
 /// The service itself.

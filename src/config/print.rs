@@ -51,6 +51,9 @@ impl From<&Config> for RawConfig {
             status: c.status.as_ref().map(|s| RawStatus {
                 listen: Some(s.listen.to_string()),
                 jpeg_quality: Some(s.jpeg_quality),
+                max_connections: Some(s.max_connections),
+                max_header_bytes: Some(s.max_header_bytes),
+                idle_timeout_s: Some(s.idle_timeout_s),
             }),
             service: RawService {
                 stall_timeout_s: Some(c.service.stall_timeout_s),

@@ -204,6 +204,12 @@ pub struct RawStatus {
     pub listen: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub jpeg_quality: Option<u8>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_connections: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_header_bytes: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub idle_timeout_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize, Serialize)]
@@ -893,6 +899,32 @@ impl RawStatus {
                 }
                 q
             },
+            max_connections: {
+                let n = s.max_connections.unwrap_or(64);
+                if !(1..=4096).contains(&n) {
+                    return Err(Invalid::new("status", "max_connections", n, "1 to 4096"));
+                }
+                n
+            },
+            max_header_bytes: {
+                let n = s.max_header_bytes.unwrap_or(8192);
+                if !(1024..=1 << 20).contains(&n) {
+                    return Err(Invalid::new(
+                        "status",
+                        "max_header_bytes",
+                        n,
+                        "1024 to 1048576 bytes",
+                    ));
+                }
+                n
+            },
+            idle_timeout_s: range(
+                "status",
+                "idle_timeout_s",
+                s.idle_timeout_s.unwrap_or(5.0),
+                |v| (0.1..=600.0).contains(&v),
+                "0.1 to 600 s",
+            )?,
         })
     }
 }

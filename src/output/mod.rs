@@ -2,6 +2,7 @@
 //! schema"): the trajectory log ([`trajlog`]), the UDP stream ([`udp`]), the status page's `/state`
 //! ([`status`]); MAVLink ([`mavlink`]) carries its numbers in ODOMETRY.
 
+pub mod http;
 pub mod mavlink;
 pub mod overlay;
 pub mod status;

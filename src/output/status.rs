@@ -14,7 +14,6 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
-use std::time::Duration;
 use std::time::Instant;
 
 /// One stage's health as shown on the page and in `/state`.
@@ -226,7 +225,7 @@ impl StatusBoard {
 
 const PAGE: &str = include_str!("status.html");
 
-/// The HTTP server's thread.
+/// The HTTP server's thread ([`super::http`]: bounded connections, headers, time).
 pub struct StatusServer {
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
@@ -234,29 +233,28 @@ pub struct StatusServer {
 }
 
 impl StatusServer {
+    /// Listens on `listen`; `log` receives the server's trouble (accept errors).
     pub fn start(
         listen: std::net::SocketAddr,
         board: StatusBoard,
         jpeg_quality: u8,
+        limits: super::http::Limits,
+        log: impl Fn(&str) + Send + 'static,
     ) -> Result<Self, OutputError> {
-        let server = tiny_http::Server::http(listen).map_err(|e| {
-            OutputError::io(
-                format!("status page on {listen}"),
-                std::io::Error::other(e.to_string()),
-            )
-        })?;
-        let addr = server.server_addr().to_ip().unwrap_or(listen);
+        let what = || format!("status page on {listen}");
+        let listener =
+            std::net::TcpListener::bind(listen).map_err(|e| OutputError::io(what(), e))?;
+        let addr = listener
+            .local_addr()
+            .map_err(|e| OutputError::io(what(), e))?;
         let stop = Arc::new(AtomicBool::new(false));
         let st = stop.clone();
         let thread = std::thread::Builder::new()
             .name("status".into())
             .spawn(move || {
-                while !st.load(Ordering::Relaxed) {
-                    match server.recv_timeout(Duration::from_millis(100)) {
-                        Ok(Some(req)) => respond(req, &board, jpeg_quality),
-                        Ok(None) => {}
-                        Err(_) => std::thread::sleep(Duration::from_millis(50)),
-                    }
+                let handler = |_: &str, path: &str| route(&board, jpeg_quality, path);
+                if let Err(e) = super::http::serve(listener, limits, st, handler, &log) {
+                    log(&format!("status page stopped: {e}"));
                 }
             })
             .map_err(|e| OutputError::io("status thread", e))?;
@@ -277,45 +275,44 @@ impl Drop for StatusServer {
     }
 }
 
-fn header(k: &str, v: &str) -> tiny_http::Header {
-    tiny_http::Header::from_bytes(k.as_bytes(), v.as_bytes()).expect("valid header")
-}
-
-fn respond(req: tiny_http::Request, board: &StatusBoard, q: u8) {
-    let path = req.url().split('?').next().unwrap_or("/").to_string();
-    let no_cache = header("Cache-Control", "no-store");
-    let r = match (req.method(), path.as_str()) {
-        (tiny_http::Method::Get, "/") => tiny_http::Response::from_string(PAGE)
-            .with_header(header("Content-Type", "text/html; charset=utf-8"))
-            .boxed(),
-        (tiny_http::Method::Get, "/state") => tiny_http::Response::from_string(board.state_json())
-            .with_header(header("Content-Type", "application/json"))
-            .with_header(no_cache)
-            .boxed(),
-        (tiny_http::Method::Get, "/health") => {
-            let (ok, text) = board.health_text();
-            tiny_http::Response::from_string(text)
-                .with_status_code(if ok { 200 } else { 503 })
-                .with_header(header("Content-Type", "text/plain"))
-                .with_header(no_cache)
-                .boxed()
-        }
-        (tiny_http::Method::Get, "/frame.jpg") => match board.jpeg(q) {
-            Some((j, index, lock)) => tiny_http::Response::from_data(j.as_slice().to_vec())
-                .with_header(header("Content-Type", "image/jpeg"))
-                .with_header(header("X-Frame-Index", &index.to_string()))
-                .with_header(header("X-Frame-Lock", lock))
-                .with_header(no_cache)
-                .boxed(),
-            None => tiny_http::Response::from_string("no frame yet\n")
-                .with_status_code(503)
-                .boxed(),
+/// The page's routes (GET; HEAD is answered the same without the body).
+fn route(board: &StatusBoard, q: u8, path: &str) -> super::http::Response {
+    use super::http::Response;
+    let no_cache = ("Cache-Control", "no-store".to_string());
+    match path {
+        "/" => Response {
+            status: 200,
+            content_type: "text/html; charset=utf-8",
+            headers: Vec::new(),
+            body: Arc::new(PAGE.as_bytes().to_vec()),
         },
-        _ => tiny_http::Response::from_string("not found\n")
-            .with_status_code(404)
-            .boxed(),
-    };
-    let _ = req.respond(r);
+        "/state" => Response {
+            status: 200,
+            content_type: "application/json",
+            headers: vec![no_cache],
+            body: Arc::new(board.state_json().into_bytes()),
+        },
+        "/health" => {
+            let (ok, text) = board.health_text();
+            let mut r = Response::text(if ok { 200 } else { 503 }, text);
+            r.headers.push(no_cache);
+            r
+        }
+        "/frame.jpg" => match board.jpeg(q) {
+            Some((j, index, lock)) => Response {
+                status: 200,
+                content_type: "image/jpeg",
+                headers: vec![
+                    ("X-Frame-Index", index.to_string()),
+                    ("X-Frame-Lock", lock.to_string()),
+                    no_cache,
+                ],
+                body: j,
+            },
+            None => Response::text(503, "no frame yet\n"),
+        },
+        _ => Response::text(404, "not found\n"),
+    }
 }
 
 #[cfg(test)]
@@ -348,7 +345,14 @@ mod tests {
     #[test]
     fn page_state_health_and_frame_over_http() {
         let board = StatusBoard::default();
-        let srv = StatusServer::start("127.0.0.1:0".parse().unwrap(), board.clone(), 70).unwrap();
+        let srv = StatusServer::start(
+            "127.0.0.1:0".parse().unwrap(),
+            board.clone(),
+            70,
+            super::super::http::Limits::default(),
+            |_| {},
+        )
+        .unwrap();
         let base = format!("http://{}", srv.addr);
         let get = |p: &str| ureq::get(&format!("{base}{p}")).call();
         // Unhealthy and frameless at first.

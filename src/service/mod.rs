@@ -128,7 +128,13 @@ fn open_sinks(cfg: &Config, opts: &RunOptions, clock: &dyn Clock) -> Result<Outp
     sinks.push(Box::new(board.clone()));
     let server = match &cfg.status {
         Some(s) => {
-            let srv = StatusServer::start(s.listen, board.clone(), s.jpeg_quality)
+            let limits = crate::output::http::Limits {
+                max_connections: s.max_connections,
+                max_header_bytes: s.max_header_bytes,
+                idle_timeout: Duration::from_secs_f64(s.idle_timeout_s),
+            };
+            let log = |m: &str| log::log_keyed(Level::Warning, "status-server", m);
+            let srv = StatusServer::start(s.listen, board.clone(), s.jpeg_quality, limits, log)
                 .map_err(|e| start(&e))?;
             log::log(Level::Info, &format!("status page on http://{}/", srv.addr));
             Some(srv)
