@@ -322,3 +322,13 @@ fn detect_takes_a_configuration_and_a_threshold_and_reads_by_content() {
     let e = &detect_json(&[md.to_str().unwrap()])[0]["error"];
     assert!(e.as_str().unwrap().contains("not a PNG or JPEG"), "{e}");
 }
+
+/// A slow frame rate builds every filter (their cutoffs follow the rate below Nyquist): it used
+/// to exit 1 with a Butterworth message that named no option.
+#[test]
+fn a_slow_frame_rate_runs() {
+    let o = ptzloc(&["sim", "--fps", "0.5", "--frames", "4", "-q", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("the report");
+    assert!(v.is_object());
+}
