@@ -540,3 +540,92 @@ mod closed_loop {
         assert!(median < 0.6, "median 3D error after recovery {median:.2} m");
     }
 }
+
+/// VISCA over a serial line: the client opens the slave of a pseudo-terminal pair (as it would
+/// /dev/ttyUSB0), the emulator answers on the master. Position, a move, garbled replies (the
+/// client errs and then works again) and the cable pulled (the master closed: an error within
+/// the timeout, no hang).
+#[test]
+fn visca_over_a_serial_line_through_a_pty() {
+    use ptzloc::clock::MonotonicClock;
+    use std::os::fd::FromRawFd;
+    let (mut master, mut slave) = (0, 0);
+    let mut name = [0 as libc::c_char; 128];
+    // SAFETY: openpty fills two descriptors and the slave's NUL-terminated name.
+    let r = unsafe {
+        libc::openpty(
+            &mut master,
+            &mut slave,
+            name.as_mut_ptr(),
+            std::ptr::null(),
+            std::ptr::null(),
+        )
+    };
+    if r != 0 {
+        println!("skipped: no pseudo-terminal here (openpty failed)");
+        return;
+    }
+    // SAFETY: `name` was NUL-terminated by openpty.
+    let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
+        .to_string_lossy()
+        .into_owned();
+    // SAFETY: fcntl on the descriptor openpty returned.
+    unsafe {
+        let fl = libc::fcntl(master, libc::F_GETFL);
+        libc::fcntl(master, libc::F_SETFL, fl | libc::O_NONBLOCK);
+    }
+    // SAFETY: the master descriptor is ours alone from here on.
+    let master = unsafe { std::fs::File::from_raw_fd(master) };
+    let clock = Arc::new(MonotonicClock::new());
+    let head = VirtualPtz::new(VirtualPtzParams::default(), clock.clone());
+    let cfg = EmulatorConfig::new(
+        EmulatedProtocol::ViscaTcp,
+        "127.0.0.1:0".parse().unwrap(),
+        8,
+    );
+    let emu = Emulator::start_visca_stream(cfg, head, master).unwrap();
+    let mut p = ViscaParams::new(8);
+    p.timeout_s = 0.3;
+    let mut cam = ViscaCamera::serial(p, &path, 9600, clock).unwrap();
+    let r = cam.query().expect("position over the pty");
+    assert!(r.has_pan_tilt && r.pan_rad.abs() < 1e-3, "{r:?}");
+    cam.command(PtzCommand::PanTiltAbsolute {
+        pan_rad: 0.2,
+        tilt_rad: 0.1,
+    })
+    .unwrap();
+    let t0 = std::time::Instant::now();
+    let mut pan = 0.0;
+    while t0.elapsed() < Duration::from_secs(5) {
+        if let Ok(r) = cam.query() {
+            pan = r.pan_rad;
+            if (pan - 0.2).abs() < 2e-3 {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!((pan - 0.2).abs() < 2e-3, "pan {pan} after the move");
+    // Every other reply garbled: errors, then answers again once the line is clean.
+    emu.set_faults(EmulatorFaults {
+        garble_every: 2,
+        ..EmulatorFaults::default()
+    });
+    let errors = (0..6).filter(|_| cam.query().is_err()).count();
+    emu.set_faults(EmulatorFaults::default());
+    assert!(errors >= 1, "no error from garbled replies");
+    let ok_again = (0..5).any(|_| cam.query().is_ok());
+    assert!(ok_again, "the link did not recover from garbled bytes");
+    // The cable pulled: the far end closes; the client errs within its timeout.
+    drop(emu);
+    // SAFETY: the slave descriptor openpty gave this test.
+    unsafe { libc::close(slave) };
+    let t1 = std::time::Instant::now();
+    let e = cam.query();
+    let took = t1.elapsed().as_secs_f64();
+    println!(
+        "visca-serial over {path}: move ok, {errors} errors of 6 garbled queries, after the cable \
+         was pulled: {e:?} in {took:.2} s"
+    );
+    assert!(e.is_err() && took < 2.0, "{e:?} after {took:.2} s");
+}

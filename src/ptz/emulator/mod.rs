@@ -209,6 +209,31 @@ impl Emulator {
         })
     }
 
+    /// Answers raw VISCA on `stream` (a serial line's far end: a pseudo-terminal's master in
+    /// tests), with `cfg`'s zoom table and faults; `cfg.protocol` and `cfg.listen` are not used
+    /// (the emulator has no address: [`Emulator::url`] means nothing for it).
+    pub fn start_visca_stream<S: std::io::Read + std::io::Write + Send + 'static>(
+        cfg: EmulatorConfig,
+        head: VirtualPtz,
+        stream: S,
+    ) -> Result<Self, PtzError> {
+        cfg.scale.zoom.validate()?;
+        let shared = Arc::new(Shared {
+            head,
+            cfg,
+            faults: Mutex::new(EmulatorFaults::default()),
+            stats: Mutex::new(EmulatorStats::default()),
+            stop: AtomicBool::new(false),
+        });
+        let sh = shared.clone();
+        let t = spawn("ptz-emu-serial", move || visca::serve_stream(stream, sh));
+        Ok(Emulator {
+            shared,
+            addr: SocketAddr::from(([0, 0, 0, 0], 0)),
+            threads: vec![t],
+        })
+    }
+
     pub fn local_addr(&self) -> SocketAddr {
         self.addr
     }

@@ -363,6 +363,26 @@ fn tcp_conn(mut s: TcpStream, id: u64, sh: Arc<Shared>, core: Arc<Mutex<ViscaCor
     let _ = s.set_nonblocking(false);
     let _ = s.set_read_timeout(Some(Duration::from_millis(20)));
     let _ = s.set_nodelay(true);
+    stream_conn(&mut s, id, &sh, &core);
+}
+
+/// Raw VISCA over any byte stream (a serial line's far end, e.g. a pseudo-terminal's master),
+/// until the stream ends or the emulator stops. The stream's reads should time out (or be
+/// non-blocking) every few milliseconds, so finished moves are reported on time.
+pub(super) fn serve_stream<S: Read + Write>(mut s: S, sh: Arc<Shared>) {
+    let core = Arc::new(Mutex::new(ViscaCore {
+        sockets: [None, None],
+    }));
+    stream_conn(&mut s, 1, &sh, &core);
+}
+
+fn stream_conn<S: Read + Write>(
+    s: &mut S,
+    id: u64,
+    sh: &Arc<Shared>,
+    core: &Arc<Mutex<ViscaCore>>,
+) {
+    let sh = sh.clone();
     let y = ViscaCore::reply_head(&sh);
     let mut buf: Vec<u8> = Vec::new();
     let mut chunk = [0u8; 128];
@@ -380,12 +400,11 @@ fn tcp_conn(mut s: TcpStream, id: u64, sh: Arc<Shared>, core: Arc<Mutex<ViscaCor
         match s.read(&mut chunk) {
             Ok(0) => return,
             Ok(n) => buf.extend_from_slice(&chunk[..n]),
-            Err(e)
-                if e.kind() == std::io::ErrorKind::WouldBlock
-                    || e.kind() == std::io::ErrorKind::TimedOut =>
-            {
-                continue
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                std::thread::sleep(Duration::from_millis(5));
+                continue;
             }
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => continue,
             Err(_) => return,
         }
         while let Some(i) = buf.iter().position(|&b| b == 0xFF) {
