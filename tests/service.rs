@@ -932,3 +932,87 @@ fn the_status_page_survives_running_out_of_file_descriptors() {
     assert!(stderr.contains("cannot accept a connection"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// SIGKILL at any moment, ten times, then a clean run: every line of the trajectory log is a
+/// whole record (a torn last line is cut when the log is opened), every recording is its own
+/// folder, and every line of each index but a torn last one names a frame that is on disk.
+#[test]
+fn sigkill_and_restart_never_corrupt_the_log_or_the_recordings() {
+    let _one = serial();
+    let dir = tmp("sigkill");
+    let cfg = sim_config(&dir, "");
+    let rec = dir.join("rec");
+    let run = |kill_after: Option<f64>| {
+        let mut child = Command::new(BIN)
+            .args(["run", "--config"])
+            .arg(&cfg)
+            .arg("--record")
+            .arg(&rec)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        match kill_after {
+            Some(s) => {
+                std::thread::sleep(Duration::from_secs_f64(s));
+                let _ = child.kill();
+            }
+            None => {
+                std::thread::sleep(Duration::from_secs(2));
+                Command::new("kill")
+                    .args(["-TERM", &child.id().to_string()])
+                    .status()
+                    .unwrap();
+            }
+        }
+        child.wait().unwrap()
+    };
+    for k in 0..10 {
+        run(Some(0.9 + 0.13 * k as f64));
+    }
+    assert!(run(None).success());
+    // The log: every line parses (log_lines panics on a corrupt one).
+    let records = log_lines(&dir);
+    // The recordings: rec itself and rec/recording-002 … one per run that got to record.
+    let mut folders = vec![rec.clone()];
+    for e in std::fs::read_dir(&rec).unwrap() {
+        let p = e.unwrap().path();
+        if p.file_name()
+            .unwrap()
+            .to_string_lossy()
+            .starts_with("recording-")
+        {
+            folders.push(p);
+        }
+    }
+    let (mut lines, mut torn) = (0, 0);
+    for f in &folders {
+        let text = std::fs::read_to_string(f.join("frames.jsonl")).unwrap_or_default();
+        let n = text.lines().count();
+        for (i, l) in text.lines().enumerate() {
+            match serde_json::from_str::<serde_json::Value>(l) {
+                Ok(v) => {
+                    let file = f.join(v["file"].as_str().unwrap());
+                    assert!(
+                        file.exists(),
+                        "{} names a missing {}",
+                        f.display(),
+                        file.display()
+                    );
+                    lines += 1;
+                }
+                Err(_) if i + 1 == n && !text.ends_with('\n') => torn += 1,
+                Err(e) => panic!("{}: line {}: {e}: {l}", f.display(), i + 1),
+            }
+        }
+    }
+    println!(
+        "SIGKILL ×10 then SIGTERM: {} log records checked, {} recordings, {lines} index lines \
+         checked ({torn} torn last lines)",
+        records.len(),
+        folders.len()
+    );
+    assert!(folders.len() >= 5, "{} recordings", folders.len());
+    assert!(!records.is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
