@@ -147,3 +147,46 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+    /// Our MAVLink output, read back by the mavlink crate's parser: any record (positions and
+    /// covariances of any size, any quality and reset counter) makes one ODOMETRY that parses and
+    /// carries the record's values (to f32); quality never exceeds MAVLink's 100.
+    #[test]
+    fn mavlink_odometry_round_trips(
+        n in -1e5f64..1e5, e in -1e5f64..1e5, d in -1e5f64..1e5,
+        var in 0f64..1e6,
+        quality in any::<u8>(),
+        reset in any::<u8>(),
+        usec in any::<u64>(),
+    ) {
+        use mavlink::dialects::common::MavMessage;
+        let mut r: ptzloc::output::Record =
+            serde_json::from_str(include_str!("fixtures/record.json")).unwrap();
+        (r.local.n_m, r.local.e_m, r.local.d_m) = (n, e, d);
+        r.local.covariance_m2 = [[var, 0.0, 0.0], [0.0, var, 0.0], [0.0, 0.0, var]];
+        (r.quality, r.reset_counter, r.time_usec) = (quality, reset, usec);
+        let mut buf = Vec::new();
+        let header = mavlink::MavHeader { system_id: 1, component_id: 197, sequence: 0 };
+        mavlink::write_versioned_msg(
+            &mut buf,
+            mavlink::MavlinkVersion::V2,
+            header,
+            &MavMessage::ODOMETRY(ptzloc::output::mavlink::odometry(&r)),
+        )
+        .unwrap();
+        let mut reader = mavlink::MavlinkReader::new(&buf[..]);
+        let (_, m) = reader.read_message::<MavMessage>(mavlink::MavlinkVersion::V2).unwrap();
+        let MavMessage::ODOMETRY(o) = m else {
+            return Err(TestCaseError::fail("not an ODOMETRY"));
+        };
+        prop_assert_eq!(o.time_usec, usec);
+        prop_assert_eq!(o.reset_counter, reset);
+        prop_assert!(o.quality >= 0 && o.quality <= 100 && o.quality as u8 == quality.min(100));
+        for (got, want) in [(o.x, n), (o.y, e), (o.z, d), (o.pose_covariance[0], var)] {
+            prop_assert!((got as f64 - want).abs() <= 1e-6 * want.abs().max(1.0), "{} vs {}", got, want);
+        }
+    }
+}

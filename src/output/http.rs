@@ -366,6 +366,18 @@ mod tests {
         (line, t0.elapsed().as_secs_f64())
     }
 
+    /// This process's resident set now, MiB (Linux).
+    fn rss_mib() -> f64 {
+        std::fs::read_to_string("/proc/self/status")
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("VmRSS:"))
+                    .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+            })
+            .map_or(f64::NAN, |kb| kb / 1024.0)
+    }
+
     fn p99(mut v: Vec<f64>) -> f64 {
         v.sort_by(f64::total_cmp);
         v[(v.len() * 99 / 100).min(v.len() - 1)]
@@ -376,6 +388,7 @@ mod tests {
     #[test]
     fn a_client_that_never_reads_and_a_header_flood_block_nobody() {
         let (addr, stop, h) = start(Limits::default());
+        let rss0 = rss_mib();
         let mut deaf = StdStream::connect(addr).unwrap();
         for _ in 0..50 {
             if deaf
@@ -409,10 +422,12 @@ mod tests {
             out.starts_with("HTTP/1.1 200") && out.ends_with("\r\n\r\n"),
             "{out:?}"
         );
+        let rss1 = rss_mib();
         stop.store(true, Ordering::Relaxed);
         let stats = h.join().unwrap();
         println!(
-            "/health beside a deaf client and 20 header floods: p99 {:.1} ms; {stats:?}",
+            "/health beside a deaf client and 20 header floods: p99 {:.1} ms; resident set \
+             {rss0:.0} → {rss1:.0} MiB (the floods sent 20 MiB); {stats:?}",
             1e3 * p99(times.clone())
         );
         assert!(stats.too_large >= 1, "{stats:?}");

@@ -120,19 +120,7 @@ def dump_dom(url, budget_ms=6000, timeout=60):
     run ahead while the network is idle: 6 s of page time took about 1 s here) and prints the DOM.
     Plain --headless is the new headless mode (Debian 12's Chromium 156); --no-sandbox because CI
     runs as root, where Chromium refuses to start without it; a throwaway profile per run."""
-    with tempfile.TemporaryDirectory(prefix="ptzloc-chromium-") as profile:
-        cmd = [
-            CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-            "--no-first-run", "--no-default-browser-check", "--disable-extensions",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            f"--user-data-dir={profile}", f"--virtual-time-budget={budget_ms}",
-            "--dump-dom", url,
-        ]
-        t0 = time.monotonic()
-        out = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-        took = time.monotonic() - t0
-    assert out.returncode == 0, f"chromium exit {out.returncode}\n{out.stderr[-3000:]}"
-    return out.stdout, took
+    return chromium(url, budget_ms, timeout, "--dump-dom")
 
 
 def test_status_page_in_headless_chromium(tmp_path, start_service):

@@ -160,19 +160,25 @@ pub struct Emulator {
     threads: Vec<JoinHandle<()>>,
 }
 
+impl Shared {
+    fn new(cfg: EmulatorConfig, head: VirtualPtz) -> Arc<Self> {
+        Arc::new(Shared {
+            head,
+            cfg,
+            faults: Mutex::new(EmulatorFaults::default()),
+            stats: Mutex::new(EmulatorStats::default()),
+            stop: AtomicBool::new(false),
+        })
+    }
+}
+
 impl Emulator {
     /// Binds `cfg.listen` (port 0 picks a free port) and starts answering.
     pub fn start(cfg: EmulatorConfig, head: VirtualPtz) -> Result<Self, PtzError> {
         cfg.scale.zoom.validate()?;
         let protocol = cfg.protocol;
         let listen = cfg.listen;
-        let shared = Arc::new(Shared {
-            head,
-            cfg,
-            faults: Mutex::new(EmulatorFaults::default()),
-            stats: Mutex::new(EmulatorStats::default()),
-            stop: AtomicBool::new(false),
-        });
+        let shared = Shared::new(cfg, head);
         let io = |e: std::io::Error| PtzError::Io(format!("cannot listen on {listen}: {e}"));
         let (addr, threads) = match protocol {
             EmulatedProtocol::Panasonic => {
@@ -218,13 +224,7 @@ impl Emulator {
         stream: S,
     ) -> Result<Self, PtzError> {
         cfg.scale.zoom.validate()?;
-        let shared = Arc::new(Shared {
-            head,
-            cfg,
-            faults: Mutex::new(EmulatorFaults::default()),
-            stats: Mutex::new(EmulatorStats::default()),
-            stop: AtomicBool::new(false),
-        });
+        let shared = Shared::new(cfg, head);
         let sh = shared.clone();
         let t = spawn("ptz-emu-serial", move || visca::serve_stream(stream, sh));
         Ok(Emulator {
