@@ -231,14 +231,14 @@ def test_status_page_while_locked_searching_and_falling_behind(tmp_path, start_s
         return spans
 
     poll(svc, lambda: (state() or {}).get("estimate") is not None, 20.0, "an estimate")
-    locked = page("locked", lambda s: s.get("lock") == "locked")
-    assert "stale" not in locked["age"], locked
+    # The frame's lock (with its JPEG) and the state's (with /state) come by two requests: wait
+    # for a page on which both agree.
+    locked = page("locked", lambda s: s.get("lock") == "locked" and "stale" not in s.get("age", "stale"))
     assert "N " in locked["local"] and " E " in locked["local"] and " D " in locked["local"], locked
 
     poll(svc, lambda: (state() or {}).get("service", {}).get("lock") == "searching", 30.0,
          "searching once the ring is out of sight")
-    searching = page("searching", lambda s: s.get("lock") == "searching")
-    assert "stale" in searching["age"], searching
+    searching = page("searching", lambda s: s.get("lock") == "searching" and "stale" in s.get("age", ""))
     assert "marker lost" in searching["messages"], searching
 
     _, behind_s = poll(svc, lambda: (state() or {}).get("service", {}).get("degraded"), 45.0,
