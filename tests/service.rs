@@ -217,6 +217,18 @@ fn log_lines(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// `ptzloc run --config cfg` over a finite source, to its end: asserts it exits 0, returns stderr.
+fn replay_to_the_end(cfg: &Path) -> String {
+    let out = Command::new(BIN)
+        .args(["run", "--config"])
+        .arg(cfg)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{err}");
+    err
+}
+
 fn summary_line(stderr: &str) -> String {
     stderr
         .lines()
@@ -534,13 +546,7 @@ fn a_recording_replays_through_the_service() {
         ),
     )
     .unwrap();
-    let out = Command::new(BIN)
-        .args(["run", "--config"])
-        .arg(&cfg2)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let err = replay_to_the_end(&cfg2);
     assert!(err.contains("no more frames"), "{err}");
     let replayed = log_lines(&dir2);
     // The replay sees the same pixels (through JPEG), the recorded poses and every recorded frame
@@ -659,13 +665,7 @@ fn a_recording_replays_through_the_service() {
         ),
     )
     .unwrap();
-    let out = Command::new(BIN)
-        .args(["run", "--config"])
-        .arg(&cfg4)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    let err = replay_to_the_end(&cfg4);
     assert!(err.contains("taken as at rest"), "{err}");
     assert_eq!(count_before(&summary_line(&err), "frames,"), 8, "{err}");
     let _ = std::fs::remove_dir_all(&plain);

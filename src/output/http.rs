@@ -140,7 +140,7 @@ pub fn serve(
                                 evict_oldest_reader(&mut conns, &poll, &mut stats);
                             }
                             let id = next;
-                            next = next.wrapping_add(1) % (usize::MAX - 1);
+                            next = next.wrapping_add(1) % LISTENER.0;
                             poll.registry().register(
                                 &mut stream,
                                 Token(id),

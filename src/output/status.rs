@@ -143,9 +143,6 @@ impl StatusBoard {
         g.frame = Some(f);
         g.frame_at = Some(Instant::now());
     }
-    pub fn healthy(&self) -> bool {
-        self.lock().service.healthy
-    }
     /// `/health`: 200 "ok" while healthy and not degraded, else 503 and why.
     pub fn health_text(&self) -> (bool, String) {
         let g = self.lock();

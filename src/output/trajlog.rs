@@ -124,11 +124,6 @@ impl TrajectoryLog {
         &self.path
     }
 
-    #[cfg(test)]
-    fn take_notice_for_test(&mut self) -> Option<String> {
-        self.notice.take()
-    }
-
     /// Lines written since opening.
     pub fn lines(&self) -> u64 {
         self.lines
@@ -445,7 +440,7 @@ mod tests {
             written += 1;
         }
         log.sync().unwrap();
-        let notice = log.take_notice_for_test();
+        let notice = crate::output::Sink::take_notice(&mut log);
         let lines = torn(&path);
         unmount();
         let _ = std::fs::remove_dir_all(&dir);

@@ -15,16 +15,13 @@ pub struct Slot {
 }
 
 impl Slot {
-    /// Puts the newest frame in, replacing (and counting) one the pipeline has not taken; true
-    /// when it replaced one.
-    pub fn put(&self, f: Frame, pose: Option<PtzPose>) -> bool {
+    /// Puts the newest frame in, replacing (and counting) one the pipeline has not taken.
+    pub fn put(&self, f: Frame, pose: Option<PtzPose>) {
         let mut g = self.frame.lock().unwrap_or_else(|e| e.into_inner());
-        let replaced = g.replace((f, pose)).is_some();
-        if replaced {
+        if g.replace((f, pose)).is_some() {
             self.dropped.fetch_add(1, Ordering::Relaxed);
         }
         self.ready.notify_one();
-        replaced
     }
     pub fn is_full(&self) -> bool {
         self.frame

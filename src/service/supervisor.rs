@@ -236,7 +236,6 @@ fn turn(
         Some(false) => log::log(Level::Notice, "keeping up again: every frame processed"),
         None => {}
     }
-    let g = c.telemetry.gauges();
     let mut degraded: Vec<String> = w.behind.now.iter().cloned().collect();
     degraded.extend(
         g.output_faults

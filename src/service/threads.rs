@@ -342,24 +342,23 @@ pub fn output(c: Common, mut sinks: Vec<Box<dyn Sink>>, rx: mpsc::Receiver<Proce
     let mut failing: std::collections::BTreeMap<&'static str, String> = Default::default();
     let mut settle = |sink: &mut dyn Sink, r: Result<(), crate::output::OutputError>| {
         let name = sink.name();
-        match r {
-            Ok(()) => {
-                failing.remove(name);
-            }
+        // The gauges are published only when the set of failing sinks or their errors change:
+        // this runs for every sink on every frame and every turn.
+        let changed = match r {
+            Ok(()) => failing.remove(name).is_some(),
             Err(e) => {
-                failing.insert(name, e.to_string());
+                let msg = e.to_string();
                 report(sink, e);
+                failing.insert(name, msg.clone()).as_ref() != Some(&msg)
             }
-        }
+        };
         if let Some(n) = sink.take_notice() {
             log::log(Level::Notice, &format!("{name}: {n}"));
         }
-        let faults: Vec<String> = failing.iter().map(|(k, v)| format!("{k}: {v}")).collect();
-        t.update(|g| {
-            if g.output_faults != faults {
-                g.output_faults = faults;
-            }
-        });
+        if changed {
+            let faults: Vec<String> = failing.iter().map(|(k, v)| format!("{k}: {v}")).collect();
+            t.update(|g| g.output_faults = faults);
+        }
     };
     loop {
         c.health.beat(StageId::Output);

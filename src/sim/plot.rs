@@ -172,7 +172,7 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
         .collect();
     let yr = bounds(truth.iter().map(|q| q.1));
     let yr = (yr.0 - 0.3 * (yr.1 - yr.0), yr.1 + 0.3 * (yr.1 - yr.0));
-    let range_of = |i: usize| -> (Vec<(f64, f64)>, f64) {
+    let range_of = |i: usize| -> Chain {
         let pts: Vec<(f64, f64)> = run
             .frames
             .iter()
@@ -195,12 +195,12 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
         Some(("truth", truth)),
         run,
         &front,
-        range_of,
+        (0..run.rows.len()).map(range_of).collect(),
         &marks,
     )?;
     written.push(p);
 
-    let error_of = |i: usize| -> (Vec<(f64, f64)>, f64) {
+    let error_of = |i: usize| -> Chain {
         let pts: Vec<(f64, f64)> = run
             .frames
             .iter()
@@ -216,10 +216,11 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
         let r = rms(pts.iter().map(|q| q.1));
         (pts, r)
     };
+    let errors: Vec<Chain> = (0..run.rows.len()).map(error_of).collect();
     // The axis shows the front chains' errors whole up to 3 m; what lies beyond is marked.
     let ymax = front
         .iter()
-        .flat_map(|&i| error_of(i).0.into_iter().map(|q| q.1))
+        .flat_map(|&i| errors[i].0.iter().map(|q| q.1))
         .fold(0.1f64, f64::max)
         .min(3.0)
         * 1.05;
@@ -233,7 +234,7 @@ pub fn write_plots(dir: &Path, run: &SimRun) -> Result<Vec<PathBuf>, OutError> {
         None,
         run,
         &front,
-        error_of,
+        errors,
         &marks,
     )?;
     written.push(p);
@@ -260,6 +261,9 @@ fn front_chains(run: &SimRun, out_chain: usize) -> Vec<usize> {
     }
     v
 }
+
+/// A chain's points over time and its RMSE.
+type Chain = (Vec<(f64, f64)>, f64);
 
 /// One line of a chart: label, colour, stroke width, points.
 type Series = (String, RGBColor, u32, Vec<(f64, f64)>);
@@ -304,7 +308,7 @@ const CHAIN_COLOURS: [RGBColor; 12] = [
 ];
 
 /// A figure of two panels over time: the truth (if any) and the `front` chains on top, every
-/// other chain below, on one y range.
+/// other chain below, on one y range; `chains` holds each row's points and RMSE.
 #[allow(clippy::too_many_arguments)]
 fn two_panels(
     p: &Path,
@@ -315,7 +319,7 @@ fn two_panels(
     truth: Option<(&str, Vec<(f64, f64)>)>,
     run: &SimRun,
     front: &[usize],
-    series_of: impl Fn(usize) -> (Vec<(f64, f64)>, f64),
+    chains: Vec<Chain>,
     marks: &Marks,
 ) -> Result<(), OutError> {
     let e = plot_err(p);
@@ -333,16 +337,16 @@ fn two_panels(
         if let Some((name, pts)) = truth {
             upper.push((name.to_string(), BLACK, 2, pts));
         }
+        let mut chains: Vec<Option<Chain>> = chains.into_iter().map(Some).collect();
         for &i in front {
-            let (pts, r) = series_of(i);
-            upper.push((label(i, r), colour(i), 2, pts));
+            if let Some((pts, r)) = chains[i].take() {
+                upper.push((label(i, r), colour(i), 2, pts));
+            }
         }
-        let lower: Vec<Series> = (0..run.rows.len())
-            .filter(|i| !front.contains(i))
-            .map(|i| {
-                let (pts, r) = series_of(i);
-                (label(i, r), colour(i), 1, pts)
-            })
+        let lower: Vec<Series> = chains
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.map(|(pts, r)| (label(i, r), colour(i), 1, pts)))
             .collect();
         let panels = [
             (&top, upper, "output chain and its baseline"),
