@@ -332,3 +332,64 @@ fn a_slow_frame_rate_runs() {
     let v: serde_json::Value = serde_json::from_str(&stdout(&o)).expect("the report");
     assert!(v.is_object());
 }
+
+/// Runs `ptzloc ARGS` to its end; returns (exit code, stdout, peak resident set in MiB, from the
+/// kernel's accounting of the child: `wait4`'s `ru_maxrss`).
+// The child is reaped by wait4 (for its rusage), not by Child::wait.
+#[allow(clippy::zombie_processes)]
+fn peak_rss_of(args: &[&str]) -> (Option<i32>, String, f64) {
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_ptzloc"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let pid = child.id() as libc::pid_t;
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.unwrap(), &mut out).unwrap();
+    let mut status = 0;
+    // SAFETY: an all-zero rusage is a valid value; wait4 fills it for our own child.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let r = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    assert_eq!(r, pid);
+    let code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
+    (code, out, usage.ru_maxrss as f64 / 1024.0)
+}
+
+/// Issue 24 item 16: a decompression bomb, a real PNG of 12000 × 12000 pixels (a few hundred KB
+/// of deflated zeros), is refused from its header: `detect`'s peak RSS stays within 32 MiB of
+/// the same command on a 320 × 240 image (it was 1.16 GB).
+#[test]
+fn a_decompression_bomb_costs_no_memory() {
+    let dir = TempDir::new("cli-bomb");
+    let bomb = dir.path().join("bomb.png");
+    {
+        let f = std::io::BufWriter::new(std::fs::File::create(&bomb).unwrap());
+        let enc = image::codecs::png::PngEncoder::new_with_quality(
+            f,
+            image::codecs::png::CompressionType::Fast,
+            image::codecs::png::FilterType::NoFilter,
+        );
+        let zeros = vec![0u8; 12_000 * 12_000];
+        image::ImageEncoder::write_image(enc, &zeros, 12_000, 12_000, image::ExtendedColorType::L8)
+            .unwrap();
+    }
+    let small = dir.path().join("small.png");
+    image::RgbImage::from_pixel(320, 240, image::Rgb([30, 30, 30]))
+        .save(&small)
+        .unwrap();
+    let kb = std::fs::metadata(&bomb).unwrap().len() / 1024;
+    let (code_small, _, rss_small) = peak_rss_of(&["detect", small.to_str().unwrap()]);
+    let (code, out, rss_bomb) = peak_rss_of(&["detect", bomb.to_str().unwrap()]);
+    println!(
+        "detect on a 12000 × 12000 PNG of {kb} KB: exit {code:?}, peak RSS {rss_bomb:.0} MiB \
+         (a 320 × 240 PNG: {rss_small:.0} MiB)"
+    );
+    assert_eq!(code_small, Some(0));
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("12000 × 12000"), "{out}");
+    assert!(
+        rss_bomb - rss_small < 32.0,
+        "peak RSS {rss_bomb:.0} MiB against {rss_small:.0} MiB"
+    );
+}

@@ -1016,3 +1016,240 @@ fn sigkill_and_restart_never_corrupt_the_log_or_the_recordings() {
     assert!(!records.is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A folder of `n` small plain PNG frames (a dark scene with a green ring), replayed on repeat by
+/// `[source] kind = "files"`: a live source that costs almost nothing to render, so that the
+/// service's own timing is what a test sees on a loaded 2-core machine.
+fn cheap_frames_config(dir: &Path, n: usize, fps: f64, service: &str, extra: &str) -> PathBuf {
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for i in 0..n {
+        let mut img = image::RgbImage::from_pixel(320, 240, image::Rgb([20, 20, 24]));
+        let (cx, cy) = (140.0 + 2.0 * i as f64, 120.0);
+        for (x, y, p) in img.enumerate_pixels_mut() {
+            let r = ((x as f64 - cx).powi(2) + (y as f64 - cy).powi(2)).sqrt();
+            if (r - 18.0).abs() < 2.0 {
+                *p = image::Rgb([40, 230, 60]);
+            }
+        }
+        img.save(frames.join(format!("frame-{i:03}.png"))).unwrap();
+    }
+    let cfg = format!(
+        "[source]\nkind = \"files\"\npath = \"{}\"\nfps = {fps}\nrepeat = true\n{extra}\n\
+         [output.log]\ndir = \"{}\"\n[service]\nstate_dir = \"{}\"\n{service}\n",
+        frames.display(),
+        dir.join("log").display(),
+        dir.display()
+    );
+    let p = dir.join("ptzloc.toml");
+    std::fs::write(&p, cfg).unwrap();
+    p
+}
+
+/// Item 8 on the whole service: the shortest stall timeout allowed (0.2 s) at 3 fps. No STALLED
+/// status, and the watchdog pings (every half of WATCHDOG_USEC = 1 s) leave no gap the watchdog
+/// would act on. The unit test `a_waiting_loop_beats_well_within_the_shortest_stall_timeout` (in
+/// `service::threads`) is the one that fails on the old 200-ms turn.
+#[test]
+fn the_shortest_stall_timeout_does_not_flap() {
+    let _one = serial();
+    let dir = tmp("short-stall");
+    // Cheap frames at a low rate: every loop waits for work longer than the stall timeout.
+    let cfg = cheap_frames_config(&dir, 12, 3.0, "stall_timeout_s = 0.2\n", "");
+    let mut s = Service::start(&dir, &cfg, 1_000_000);
+    let ready = s
+        .first("READY=1", Duration::from_secs(20))
+        .unwrap_or_else(|| panic!("no READY=1\n{}", s.stderr()));
+    s.sleep_until(ready + 8.0);
+    let pings = s.times("WATCHDOG=1");
+    let gap = largest_gap(&pings, ready + 0.5, ready + 8.0);
+    let statuses = s.messages("STATUS=");
+    let (code, _) = s.terminate();
+    let stderr = s.stderr();
+    println!(
+        "stall_timeout_s = 0.2: {} pings in 7.5 s, largest gap {gap:.3} s; {}",
+        pings.len(),
+        summary_line(&stderr)
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        !statuses.iter().any(|m| m.contains("STALLED")),
+        "a healthy service reported a stall: {statuses:?}\n{stderr}"
+    );
+    assert!(!stderr.contains("stalled:"), "{stderr}");
+    // The watchdog acts at a gap of 1 s; pings are due every 0.5 s.
+    assert!(gap < 0.9, "watchdog gap {gap:.3} s in {pings:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The hostile mix of issue 24 against the running service: 500 connections at once (held idle,
+/// slowloris a byte at a time, pipelined `GET /frame.jpg` never read, 1-MiB header floods).
+/// `/health` keeps answering (its p99 latency is printed), the process's peak RSS stays within
+/// 64 MiB of a run without the flood, and the service goes on estimating.
+#[test]
+fn health_answers_beside_five_hundred_hostile_connections() {
+    use std::io::Write as _;
+    let _one = serial();
+    let dir = tmp("hostile-page");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let cfg = cheap_frames_config(
+        &dir,
+        12,
+        12.5,
+        "",
+        &format!("[status]\nlisten = \"127.0.0.1:{port}\"\n"),
+    );
+    let health = || -> Option<(String, f64)> {
+        let t0 = Instant::now();
+        let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).ok()?;
+        s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+        s.write_all(b"GET /health HTTP/1.1\r\nHost: x\r\n\r\n")
+            .ok()?;
+        let mut out = String::new();
+        let _ = s.read_to_string(&mut out);
+        let line = out.lines().next()?.to_string();
+        Some((line, t0.elapsed().as_secs_f64()))
+    };
+    let rss_of = |pid: u32| -> f64 {
+        std::fs::read_to_string(format!("/proc/{pid}/status"))
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("VmHWM:"))
+                    .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+            })
+            .map(|kb| kb / 1024.0)
+            .unwrap_or(f64::NAN)
+    };
+    let mut s = Service::start(&dir, &cfg, 0);
+    let t0 = Instant::now();
+    while health().is_none() && t0.elapsed() < Duration::from_secs(20) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    // Quiet: the page asked for now and then, as a browser would.
+    let quiet: Vec<f64> = (0..50)
+        .filter_map(|_| {
+            std::thread::sleep(Duration::from_millis(20));
+            health().map(|(_, t)| t)
+        })
+        .collect();
+    let pid = s.child.id();
+    let rss_quiet = rss_of(pid);
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let mut attackers = Vec::new();
+    for kind in 0..4usize {
+        let stop = stop.clone();
+        attackers.push(std::thread::spawn(move || {
+            let mut socks = Vec::new();
+            let n = if kind == 3 { 20 } else { 160 };
+            for _ in 0..n {
+                let Ok(mut c) = std::net::TcpStream::connect(("127.0.0.1", port)) else {
+                    continue;
+                };
+                let _ = c.set_write_timeout(Some(Duration::from_millis(200)));
+                match kind {
+                    // held: a request line and nothing more
+                    0 => {
+                        let _ = c.write_all(b"GET /state HTTP/1.1\r\n");
+                    }
+                    // pipelined frames, never read
+                    1 => {
+                        let _ =
+                            c.write_all(&b"GET /frame.jpg HTTP/1.1\r\nHost: x\r\n\r\n".repeat(8));
+                    }
+                    _ => {}
+                }
+                socks.push(c);
+            }
+            let mut k = 0u64;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                match kind {
+                    // slowloris: one header byte per connection per turn
+                    2 => {
+                        for c in socks.iter_mut() {
+                            let _ = c.write_all(b"X");
+                        }
+                        std::thread::sleep(Duration::from_millis(200));
+                    }
+                    // header floods: 1 MiB of header line each, then again on a new connection
+                    3 => {
+                        let chunk = vec![b'a'; 64 * 1024];
+                        for c in socks.iter_mut() {
+                            let _ = c.write_all(b"GET /health HTTP/1.1\r\nX-Flood: ");
+                            for _ in 0..16 {
+                                match c.write(&chunk) {
+                                    Ok(w) if w > 0 => k += w as u64,
+                                    _ => break,
+                                }
+                            }
+                        }
+                        socks.clear();
+                        for _ in 0..n {
+                            if let Ok(c) = std::net::TcpStream::connect(("127.0.0.1", port)) {
+                                let _ = c.set_write_timeout(Some(Duration::from_millis(200)));
+                                socks.push(c);
+                            }
+                        }
+                    }
+                    _ => std::thread::sleep(Duration::from_millis(50)),
+                }
+            }
+            k
+        }));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let mut times = Vec::new();
+    let mut failed = Vec::new();
+    for _ in 0..200 {
+        match health() {
+            Some((line, t)) if line.starts_with("HTTP/1.1 ") => times.push(t),
+            other => failed.push(other),
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let floods: u64 = attackers.into_iter().map(|h| h.join().unwrap()).sum();
+    let rss_flood = rss_of(pid);
+    let lines_before = log_lines(&dir).len();
+    std::thread::sleep(Duration::from_secs(1));
+    let lines_after = log_lines(&dir).len();
+    let (code, _) = s.terminate();
+    let stderr = s.stderr();
+    let p = |v: &[f64], q: f64| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v.get(((v.len() as f64 - 1.0) * q).round() as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "/health, quiet: p50 {:.1} ms, p99 {:.1} ms; beside 500 hostile connections ({:.0} flood \
+         MiB of header lines sent): p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms, {} of 200 unanswered; \
+         peak RSS {rss_quiet:.0} MiB quiet, {rss_flood:.0} MiB after the flood",
+        1e3 * p(&quiet, 0.5),
+        1e3 * p(&quiet, 0.99),
+        floods as f64 / (1 << 20) as f64,
+        1e3 * p(&times, 0.5),
+        1e3 * p(&times, 0.99),
+        1e3 * p(&times, 1.0),
+        failed.len()
+    );
+    assert_eq!(code, 0, "{stderr}");
+    assert!(
+        failed.is_empty(),
+        "unanswered /health: {failed:?}\n{stderr}"
+    );
+    assert!(
+        rss_flood - rss_quiet < 64.0,
+        "peak RSS {rss_quiet:.0} → {rss_flood:.0} MiB"
+    );
+    assert!(
+        lines_after > lines_before,
+        "the log stopped during the flood"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

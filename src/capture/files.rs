@@ -6,6 +6,9 @@
 //! `{"file": "frames/000001.jpg", "t_mono_s": 12.345, "pan_rad": 0.1, "tilt_rad": 0.2,
 //! "zoom_pos": 1.0}` (`file` relative to the folder). Without one, every PNG/JPEG in the folder is
 //! a frame, in name order, `1/fps` apart.
+//!
+//! With `repeat` the folder plays again from its start at its end, its times and frame numbers
+//! continuing (a lap lasts the recording's span plus one mean frame interval).
 
 use super::{CaptureError, FrameSource};
 use crate::types::{Frame, PtzPose};
@@ -44,6 +47,9 @@ pub struct FilesSource {
     next: usize,
     /// Recorded pose of the frame last returned.
     last_pose: Option<PtzPose>,
+    repeat: bool,
+    /// Laps completed (with `repeat`).
+    lap: u64,
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> CaptureError {
@@ -98,7 +104,29 @@ impl FilesSource {
             entries,
             next: 0,
             last_pose: None,
+            repeat: false,
+            lap: 0,
         })
+    }
+
+    /// Plays the folder again from its start at its end, times and frame numbers continuing.
+    pub fn repeating(mut self, repeat: bool) -> Self {
+        self.repeat = repeat;
+        self
+    }
+
+    /// (seconds, frame numbers) one lap adds to the times and indexes.
+    fn lap_shift(&self) -> (f64, u64) {
+        let (first, last) = (&self.entries[0], &self.entries[self.entries.len() - 1]);
+        let n = self.entries.len() as f64;
+        let span = last.t_s - first.t_s;
+        let period = if n > 1.0 && span > 0.0 {
+            span / (n - 1.0)
+        } else {
+            0.08
+        };
+        let last_index = self.entries.iter().map(|e| e.index).max().unwrap_or(0);
+        (span + period, last_index.saturating_sub(first.index) + 1)
     }
 
     fn read_index(dir: &Path, index: &Path) -> Result<Vec<Entry>, CaptureError> {
@@ -165,6 +193,10 @@ impl FilesSource {
 
 impl FrameSource for FilesSource {
     fn next_frame(&mut self, _timeout: Duration) -> Result<Option<Frame>, CaptureError> {
+        if self.next == self.entries.len() && self.repeat {
+            self.next = 0;
+            self.lap += 1;
+        }
         let Some(e) = self.entries.get(self.next) else {
             return Err(CaptureError::Ended(self.dir.display().to_string()));
         };
@@ -172,9 +204,10 @@ impl FrameSource for FilesSource {
         let image = super::image_file::read_rgb(&e.path)
             .map_err(|err| io_err(&e.path, format!("cannot read the frame: {err}")))?;
         self.last_pose = e.pose;
+        let (dt, di) = self.lap_shift();
         Ok(Some(Frame {
-            index: e.index,
-            t_s: e.t_s,
+            index: e.index + self.lap * di,
+            t_s: e.t_s + self.lap as f64 * dt,
             image,
         }))
     }
@@ -208,6 +241,29 @@ mod tests {
         image::RgbImage::from_pixel(8, 6, image::Rgb([v, 0, 0]))
             .save(p)
             .unwrap();
+    }
+
+    /// `repeat`: the second lap continues the first's times and frame numbers.
+    #[test]
+    fn a_repeated_folder_continues_its_times_and_numbers() {
+        let d = tmp("repeat");
+        for (i, v) in [10u8, 20, 30].iter().enumerate() {
+            write_png(&d.join(format!("frames/{i}.png")), *v);
+        }
+        let mut s = FilesSource::open(&d.join("frames"), 10.0)
+            .unwrap()
+            .repeating(true);
+        let got: Vec<(u64, f64, u8)> = (0..7)
+            .map(|_| {
+                let f = s.next_frame(Duration::ZERO).unwrap().unwrap();
+                (f.index, f.t_s, f.image.get_pixel(0, 0)[0])
+            })
+            .collect();
+        for (k, (i, t, v)) in got.iter().enumerate() {
+            assert_eq!(*i, k as u64, "{got:?}");
+            assert!((t - k as f64 * 0.1).abs() < 1e-9, "{got:?}");
+            assert_eq!(*v, [10, 20, 30][k % 3], "{got:?}");
+        }
     }
 
     #[test]

@@ -106,9 +106,10 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
                 camera_name: name,
             })
         }
-        SourceConfig::Files { path, fps, .. } => {
+        SourceConfig::Files { path, fps, repeat } => {
             let files = crate::capture::files::FilesSource::open(path, *fps)
-                .map_err(|e| ServiceError::Config(format!("[source] path: {e}")))?;
+                .map_err(|e| ServiceError::Config(format!("[source] path: {e}")))?
+                .repeating(*repeat);
             let first = files.entries()[0].path.clone();
             let (w, h) = crate::capture::image_file::dimensions(&first)
                 .map_err(|e| ServiceError::Config(format!("{}: {e}", first.display())))?;

@@ -392,3 +392,62 @@ pub fn output(c: Common, mut sinks: Vec<Box<dyn Sink>>, rx: mpsc::Receiver<Proce
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::MonotonicClock;
+    use crate::types::Frame;
+
+    /// A live source with nothing to deliver: waits out each turn's timeout, as a capture device
+    /// with no signal does.
+    struct Silent;
+    impl FrameSource for Silent {
+        fn next_frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CaptureError> {
+            std::thread::sleep(timeout);
+            Ok(None)
+        }
+        fn status(&self) -> String {
+            "silent".into()
+        }
+        fn pose(&self) -> Option<PtzPose> {
+            None
+        }
+    }
+
+    /// Issue 24 item 8: at the shortest stall timeout (0.2 s) a loop that waits for work beats
+    /// at least twice per stall timeout, so that waiting is never taken for being stuck. The
+    /// capture loop waited 200 ms a turn: its stage's age reached the timeout itself and a healthy
+    /// service flapped STALLED. Sampled every 2 ms for 1.5 s; the largest age must stay under half
+    /// the timeout (0.1 s; the loop turns every 0.05 s).
+    #[test]
+    fn a_waiting_loop_beats_well_within_the_shortest_stall_timeout() {
+        let mut cfg = Config::default();
+        cfg.service.stall_timeout_s = 0.2;
+        let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
+        let c = Common {
+            telemetry: Arc::new(Telemetry::default()),
+            health: Health::new(&StageId::ALL, clock.clone(), 0.2),
+            clock,
+            cfg: Arc::new(cfg),
+        };
+        let slot = Arc::new(Slot::default());
+        let (c2, s2) = (c.clone(), slot.clone());
+        let h = std::thread::spawn(move || capture(c2, Box::new(Silent), s2, false));
+        std::thread::sleep(Duration::from_millis(100));
+        let t0 = Instant::now();
+        let mut oldest: f64 = 0.0;
+        while t0.elapsed() < Duration::from_millis(1500) {
+            let r = c.health.report();
+            let capture = r.iter().find(|s| s.0 == "capture").unwrap();
+            oldest = oldest.max(capture.1);
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        c.telemetry.stop.store(true, Ordering::Relaxed);
+        h.join().unwrap();
+        assert!(
+            oldest < 0.1,
+            "the capture stage's last beat grew {oldest:.3} s old"
+        );
+    }
+}
