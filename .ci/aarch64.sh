@@ -87,7 +87,7 @@ print(f"aarch64 vs x86: {n} numbers, {exact} identical, largest relative differe
 PY
 rm -f "$a" "$b"
 
-say "instructions per tracking frame on aarch64 (qemu plugin tools/qemu-insn)"
+say "instructions per frame of the whole loop on aarch64, per CPU model (qemu plugin tools/qemu-insn)"
 cargo build -q --release --manifest-path tools/qemu-insn/Cargo.toml
 models=(--model models/ellipse_cnn.onnx)
 # The int8 form of the shipped model, when the training environment is at hand ($PTZLOC_PYTHON).
@@ -98,7 +98,7 @@ if [ -n "${PTZLOC_PYTHON:-}" ]; then
     --out "$q/ellipse_cnn.int8.onnx" >/dev/null
   models+=(--model "$q/ellipse_cnn.int8.onnx")
 fi
-"$x86" bench --insn-count "$bin" "${models[@]}" --frames 40 2>/dev/null
+"$x86" bench --insn-count "$bin" "${models[@]}" --frames 48 2>/dev/null
 if [ -n "${q:-}" ]; then rm -rf "$q"; fi
 
 say "Debian package"

@@ -253,7 +253,8 @@ pub struct PtzPose {
 pub struct Frame {
     pub index: u64,
     pub t_s: f64,
-    pub image: RgbImage,
+    /// RGB, or the capture device's own format (converted where looked at).
+    pub image: crate::capture::convert::Pixels,
 }
 
 /// A rectangle in full-frame pixels (x, y of the top-left corner; width, height).

@@ -726,10 +726,7 @@ fn sim_and_run_build_the_same_pipeline_from_one_file() {
     };
     svc.terminate();
     assert_eq!(from_sim, from_run, "sim and run differ");
-    assert_eq!(
-        from_run["detector"], "traditional",
-        "board/sim.toml's [detect]"
-    );
+    assert_eq!(from_run["detector"], "cnn", "board/sim.toml's [detect]");
     assert_eq!(from_run["marker_diameter_m"], 0.25);
     assert_eq!(from_run["hfov_deg"].as_array().map(|a| a.len()), Some(3));
 }

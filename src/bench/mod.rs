@@ -1,3 +1,4 @@
+// Size: one benchmark of every stage, its report and its text; 90 lines are its tests.
 //! `ptzloc bench`: what each stage costs on this machine, and the CNN beside onnxruntime.
 //!
 //! Speed is measured here and printed, never asserted in tests (the machines are shared). The
@@ -138,6 +139,16 @@ pub struct StageBench {
     pub localiser_update: Timing,
     /// Wall time of the whole pipeline per processed frame in the simulator run (render excluded).
     pub pipeline_per_frame: Timing,
+    /// The whole loop per frame as the service's pipeline thread runs it on 1080p YUYV (the
+    /// ROIs converted, the search's colour pass, detector, controller, localiser, the record),
+    /// the CNN with the default search budget: tracking frames and search frames.
+    pub loop_tracking: Timing,
+    pub loop_search: Timing,
+    /// Search frames with `search_budget = 0` (every window every frame).
+    pub loop_search_every_window: Timing,
+    /// Frames the loop converted from YUYV as a whole before the pipeline looked at it, the
+    /// conversion alone (what converting only the looked-at pixels saves on each frame).
+    pub convert_whole_frame: Timing,
 }
 
 /// Everything `ptzloc bench` measured.
@@ -486,8 +497,10 @@ pub fn run(o: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<BenchRepo
     let windows = sliding_windows(w, h, cp.roi_px, cp.window_overlap_px);
     let reps = (n / 10).max(3);
     let mut k = 0;
+    let pixels: Vec<crate::capture::convert::Pixels> =
+        frames.iter().cloned().map(Into::into).collect();
     let search_full_frame = time_it(reps, 1, || {
-        let f = &frames[k % frames.len()];
+        let f = &pixels[k % pixels.len()];
         k += 1;
         let _ = crate::pipeline::search::detect_in_rois(&mut det, f, &windows);
     });
@@ -523,6 +536,49 @@ pub fn run(o: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<BenchRepo
         let d = dets.get(cycle(&mut k) % dets.len().max(1));
         let _ = loc.update(t, &pose, d);
     });
+    progress("the whole loop on 1080p YUYV frames (tracking, search)");
+    let frames = insn::record_s_path_yuyv(o.frames.clamp(24, 96), o.seed)?;
+    let mut cfg = insn::config_for("cnn", Some(&o.models[0]))?;
+    let timed = |cfg: &crate::config::Config| -> Result<(Vec<f64>, Vec<f64>), BenchError> {
+        let (mut tracking, mut search) = (Vec::new(), Vec::new());
+        let mut t0 = Instant::now();
+        let mut k = 0;
+        insn::whole_loop(&frames, cfg, |m| {
+            if m == insn::MARK_FRAME {
+                t0 = Instant::now();
+                return;
+            }
+            k += 1;
+            // The first frames plan tract's memory.
+            if k > 2 {
+                let into = if m == insn::MARK_SEARCH {
+                    &mut search
+                } else {
+                    &mut tracking
+                };
+                into.push(t0.elapsed().as_secs_f64());
+            }
+        })?;
+        Ok((tracking, search))
+    };
+    let (tracking, search) = timed(&cfg)?;
+    cfg.controller.search_budget = 0;
+    let (_, search_all) = timed(&cfg)?;
+    let some = |v: Vec<f64>| Timing::from_seconds(if v.is_empty() { vec![f64::NAN] } else { v });
+    let (fw, fh) = frames[0].3;
+    let mut k = 0;
+    let convert_whole_frame = time_it(reps, 1, || {
+        let f = &frames[k % frames.len()];
+        k += 1;
+        let _ = crate::capture::convert::to_rgb(
+            crate::capture::convert::PixelFormat::Yuyv,
+            fw,
+            fh,
+            0,
+            crate::capture::convert::YuvMatrix::Bt709,
+            &f.2,
+        );
+    });
     Ok(BenchReport {
         threads: 1,
         models,
@@ -540,6 +596,10 @@ pub fn run(o: &BenchOptions, mut progress: impl FnMut(&str)) -> Result<BenchRepo
             search_batched_note,
             localiser_update,
             pipeline_per_frame,
+            loop_tracking: some(tracking),
+            loop_search: some(search),
+            loop_search_every_window: some(search_all),
+            convert_whole_frame,
         },
     })
 }
@@ -653,6 +713,28 @@ impl BenchReport {
              frame), {:.1} frames/s while searching a whole frame with the CNN",
             1e3 / st.pipeline_per_frame.median_ms.max(1e-6),
             1e3 / st.search_full_frame.median_ms.max(1e-6)
+        );
+        let _ = writeln!(
+            s,
+            "\nThe whole loop per frame, 1080p YUYV in, the CNN (median / p90 ms, frames)"
+        );
+        for (name, t) in [
+            ("tracking frame", st.loop_tracking),
+            ("search frame (search_budget = 2)", st.loop_search),
+            ("search frame (every window)", st.loop_search_every_window),
+            ("(converting a whole frame, alone)", st.convert_whole_frame),
+        ] {
+            let _ = writeln!(
+                s,
+                "{name:<40} {:>8.2} / {:.2}  ({})",
+                t.median_ms, t.p90_ms, t.samples
+            );
+        }
+        let _ = writeln!(
+            s,
+            "search frame / tracking frame: {:.2} (budget 2), {:.2} (every window)",
+            st.loop_search.median_ms / st.loop_tracking.median_ms,
+            st.loop_search_every_window.median_ms / st.loop_tracking.median_ms
         );
         s
     }

@@ -196,7 +196,7 @@ mod device {
             Ok((n, last)) => {
                 r.frames = n;
                 if let Some(f) = last {
-                    r.bars = bar_means(&f.image, o.bars);
+                    r.bars = bar_means(&f.image.rgb(), o.bars);
                 }
                 if n < o.frames.max(1) as u64 {
                     r.failures.push(format!(

@@ -208,7 +208,7 @@ impl FrameSource for FilesSource {
         Ok(Some(Frame {
             index: e.index + self.lap * di,
             t_s: e.t_s + self.lap as f64 * dt,
-            image,
+            image: image.into(),
         }))
     }
 
@@ -256,7 +256,7 @@ mod tests {
         let got: Vec<(u64, f64, u8)> = (0..7)
             .map(|_| {
                 let f = s.next_frame(Duration::ZERO).unwrap().unwrap();
-                (f.index, f.t_s, f.image.get_pixel(0, 0)[0])
+                (f.index, f.t_s, f.image.rgb().get_pixel(0, 0)[0])
             })
             .collect();
         for (k, (i, t, v)) in got.iter().enumerate() {
@@ -280,7 +280,10 @@ mod tests {
         let mut s = FilesSource::open(&d, 25.0).unwrap();
         assert_eq!(s.entries().len(), 2, "the torn last line is skipped");
         let f = s.next_frame(Duration::ZERO).unwrap().unwrap();
-        assert_eq!((f.index, f.t_s, f.image.get_pixel(0, 0)[0]), (0, 1.5, 10));
+        assert_eq!(
+            (f.index, f.t_s, f.image.rgb().get_pixel(0, 0)[0]),
+            (0, 1.5, 10)
+        );
         assert_eq!(s.last_pose().unwrap().zoom_state, 2);
         let f = s.next_frame(Duration::ZERO).unwrap().unwrap();
         assert_eq!((f.index, f.t_s), (1, 1.6));
@@ -309,8 +312,8 @@ mod tests {
         let mut s = FilesSource::open(&d, 10.0).unwrap();
         let a = s.next_frame(Duration::ZERO).unwrap().unwrap();
         let b = s.next_frame(Duration::ZERO).unwrap().unwrap();
-        assert_eq!(a.image.get_pixel(0, 0)[0], 1);
-        assert!((b.t_s - 0.1).abs() < 1e-12 && b.image.get_pixel(0, 0)[0] == 2);
+        assert_eq!(a.image.rgb().get_pixel(0, 0)[0], 1);
+        assert!((b.t_s - 0.1).abs() < 1e-12 && b.image.rgb().get_pixel(0, 0)[0] == 2);
         assert!(FilesSource::open(&d.join("frames/none"), 10.0).is_err());
         let _ = std::fs::remove_dir_all(&d);
     }

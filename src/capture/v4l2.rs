@@ -8,7 +8,7 @@
 //! leave that buffer queued twice; we wait with `poll` first and call `next()` only when a buffer is
 //! ready.
 
-use super::convert::{to_rgb, PixelFormat, YuvMatrix};
+use super::convert::{PixelFormat, Pixels, YuvMatrix};
 use super::{CaptureError, FrameSource};
 use crate::clock::Clock;
 use crate::types::Frame;
@@ -304,7 +304,8 @@ impl FrameSource for V4l2Source {
         }
         let used = (meta.bytesused as usize).min(buf.len());
         let data = if used == 0 { buf } else { &buf[..used] };
-        let image = to_rgb(
+        // Kept as captured: the pipeline converts only what it looks at.
+        let image = Pixels::capture(
             neg.format,
             neg.width,
             neg.height,

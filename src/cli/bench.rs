@@ -37,11 +37,20 @@ pub(crate) struct BenchArgs {
     /// Print the figures as one JSON document.
     #[arg(long)]
     json: bool,
-    /// Count aarch64 instructions per tracking frame: run BINARY (an aarch64 ptzloc) under
-    /// qemu-aarch64 with the instruction-counting plugin, once for the traditional detector and
-    /// once per --model (see .ci/aarch64.sh).
+    /// Count aarch64 instructions per frame of the whole loop (a tracking and a search frame,
+    /// from the capture's YUYV to the output record): run BINARY (an aarch64 ptzloc) under
+    /// qemu-aarch64 with the instruction-counting plugin, per --cpu, once for the traditional
+    /// detector and once per --model, on --frames frames of the S path (see .ci/aarch64.sh).
     #[arg(long, value_name = "BINARY")]
     insn_count: Option<PathBuf>,
+    /// The CPU models for --insn-count (qemu's -cpu), comma-separated.
+    #[arg(
+        long = "cpu",
+        value_name = "CPU,…",
+        value_delimiter = ',',
+        default_value = "cortex-a72,cortex-a76,neoverse-n1"
+    )]
+    cpus: Vec<String>,
     /// The plugin for --insn-count (tools/qemu-insn: target/release/libptzloc_qemu_insn.so).
     #[arg(
         long,
@@ -55,11 +64,12 @@ pub(crate) struct BenchArgs {
     /// The target's library root for the emulator (-L).
     #[arg(long, default_value = "/usr/aarch64-linux-gnu")]
     sysroot: PathBuf,
-    /// (Run under the emulator by --insn-count.) The marked workload on the ROI PNGs in --rois.
+    /// (Run under the emulator by --insn-count.) The marked workload on the recorded folder
+    /// --frames-dir.
     #[arg(long, hide = true)]
     insn_marks: bool,
     #[arg(long, hide = true, value_name = "DIR")]
-    rois: Option<PathBuf>,
+    frames_dir: Option<PathBuf>,
     #[arg(long, hide = true, default_value = "cnn")]
     detector: String,
 }
@@ -67,8 +77,8 @@ pub(crate) struct BenchArgs {
 pub(crate) fn bench(a: BenchArgs) -> ExitCode {
     use ptzloc::bench::{self, BenchError, BenchOptions};
     if a.insn_marks {
-        let Some(dir) = &a.rois else {
-            return fail(EXIT_USAGE, "--insn-marks needs --rois DIR");
+        let Some(dir) = &a.frames_dir else {
+            return fail(EXIT_USAGE, "--insn-marks needs --frames-dir DIR");
         };
         return match ptzloc::bench::insn::workload(
             dir,
@@ -86,6 +96,7 @@ pub(crate) fn bench(a: BenchArgs) -> ExitCode {
             qemu: a.qemu.clone(),
             sysroot: a.sysroot.clone(),
             models: a.models.clone(),
+            cpus: a.cpus.clone(),
             frames: a.frames,
             seed: a.seed,
         };

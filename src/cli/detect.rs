@@ -68,7 +68,7 @@ pub(crate) fn detect(a: DetectArgs) -> ExitCode {
     for path in &a.images {
         let file = path.display().to_string();
         let img = match ptzloc::capture::image_file::read_rgb(path) {
-            Ok(i) => i,
+            Ok(i) => ptzloc::capture::convert::Pixels::from(i),
             Err(e) => {
                 failures += 1;
                 let line = if a.json {

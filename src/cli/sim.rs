@@ -156,6 +156,7 @@ pub(crate) fn sim(a: SimArgs) -> ExitCode {
             ..Default::default()
         },
         ptz_outage_s: a.ptz_outage.or(applied.ptz_outage_s),
+        marker_hidden_s: applied.marker_hidden_s,
         config: cfg,
         ..defaults
     };

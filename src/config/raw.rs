@@ -605,7 +605,7 @@ impl RawDetect {
         marker_colour: Option<LedColour>,
     ) -> Result<(DetectConfig, LedColour), Invalid> {
         let d = self;
-        let detector = match d.detector.as_deref().unwrap_or("traditional") {
+        let detector = match d.detector.as_deref().unwrap_or("cnn") {
             "traditional" => DetectorKind::Traditional,
             "cnn" => DetectorKind::Cnn,
             other => {
@@ -613,7 +613,7 @@ impl RawDetect {
                     "detect",
                     "detector",
                     other,
-                    "traditional or cnn",
+                    "cnn or traditional",
                 ))
             }
         };

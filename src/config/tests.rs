@@ -5,7 +5,7 @@ use super::*;
 fn empty_file_gives_the_defaults() {
     let c = parse("", Path::new("x.toml")).unwrap();
     assert_eq!(c, Config::default());
-    assert_eq!(c.detect.detector, DetectorKind::Traditional);
+    assert_eq!(c.detect.detector, DetectorKind::Cnn);
     assert_eq!(c.zoom, ZoomTable::paper());
     assert_eq!(c.controller, ControllerParams::default());
     assert_eq!(c.detect.traditional, TraditionalParams::default());

@@ -72,6 +72,11 @@ pub struct ControllerParams {
     /// change that much between two frames, while the network's jump to a larger ring-like shape
     /// can. 0 turns the check off.
     pub track_size_jump: f64,
+    /// Network runs per search frame with a costly detector (the CNN): the best of the LED-colour
+    /// proposals (a cheap pass over the whole frame) and sliding windows in turn (one at least
+    /// every other frame), at most this many in all. 0: every sliding window every frame (the
+    /// paper's search, 15 runs on a 1080p frame), as the traditional detector always searches.
+    pub search_budget: u32,
 }
 
 impl Default for ControllerParams {
@@ -94,6 +99,7 @@ impl Default for ControllerParams {
             search_follow_s: 3.0,
             acquire_needs_fit: true,
             track_size_jump: 1.6,
+            search_budget: 2,
         }
     }
 }
@@ -182,6 +188,12 @@ impl ControllerParams {
             self.search_follow_s,
             (0.0..=30.0).contains(&self.search_follow_s),
             "0 to 30 s",
+        )?;
+        check(
+            "search_budget",
+            self.search_budget as f64,
+            self.search_budget <= 64,
+            "0 (every window) to 64 network runs",
         )?;
         Ok(())
     }
@@ -409,20 +421,19 @@ impl Controller {
     /// The ROI the tracking would give a ring seen as `d`: centred on it, 2a / zoom_in_fraction
     /// on a side, clamped to [roi_min_px, roi_px] (None for a non-finite centre).
     pub fn look_at(&self, d: &Detection) -> Option<Roi> {
+        self.look_around(d.ellipse.u, d.ellipse.v, d.ellipse.a)
+    }
+
+    /// [`Controller::look_at`] for a ring of semi-major axis `a` px centred at (`u`, `v`).
+    pub fn look_around(&self, u: f64, v: f64, a: f64) -> Option<Roi> {
         let p = &self.params;
-        if !(d.ellipse.u.is_finite() && d.ellipse.v.is_finite() && d.ellipse.a.is_finite()) {
+        if !(u.is_finite() && v.is_finite() && a.is_finite()) {
             return None;
         }
-        let side = (2.0 * d.ellipse.a / p.zoom_in_fraction)
+        let side = (2.0 * a / p.zoom_in_fraction)
             .round()
             .clamp(p.roi_min_px as f64, p.roi_px as f64) as u32;
-        Some(roi_around(
-            d.ellipse.u,
-            d.ellipse.v,
-            self.width,
-            self.height,
-            side,
-        ))
+        Some(roi_around(u, v, self.width, self.height, side))
     }
 
     /// Commands to send first thing at start: a crashed process may have left the camera moving.

@@ -496,6 +496,10 @@ impl Detector for CnnDetector {
         self.params.refine
     }
 
+    fn costly(&self) -> bool {
+        true
+    }
+
     /// The assist's traditional detector over the whole frame (LED colour swapped into green):
     /// only a place to look; the network must still find the ring there.
     fn propose(&mut self, frame: &RgbImage) -> Option<Detection> {

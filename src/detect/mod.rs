@@ -39,6 +39,11 @@ pub trait Detector: Send {
     fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {
         None
     }
+    /// Whether one ROI costs enough that a search frame keeps to `[controller] search_budget`
+    /// (the CNN: a network run each); a cheap detector searches every window every frame.
+    fn costly(&self) -> bool {
+        false
+    }
 }
 
 /// Which detector drives the loop (`[detect] detector`, `--detector`).

@@ -87,7 +87,8 @@ struct Conn {
     stream: TcpStream,
     state: State,
     deadline: Instant,
-    opened: Instant,
+    /// Accept order: the eviction's "open longest" (a burst of accepts shares one `Instant`).
+    seq: u64,
 }
 
 /// Counters, for tests and logs.
@@ -121,8 +122,19 @@ pub fn serve(
     let mut next = 0usize;
     let mut stats = Stats::default();
     let mut accept_paused_until: Option<Instant> = None;
+    // Connections waiting in the backlog: accepted a few per turn, and each turn reads what the
+    // new ones sent before more are accepted, so that a flood of connections arriving together
+    // cannot evict a client whose request is already there.
+    let mut accept_pending = false;
+    let per_turn = limits.max_connections.div_ceil(4).max(1);
+    let mut seq = 0u64;
     while !stop.load(Ordering::Relaxed) {
-        poll.poll(&mut events, Some(Duration::from_millis(50)))?;
+        let wait = if accept_pending && accept_paused_until.is_none() {
+            Duration::ZERO
+        } else {
+            Duration::from_millis(50)
+        };
+        poll.poll(&mut events, Some(wait))?;
         let now = Instant::now();
         if accept_paused_until.is_some_and(|t| now >= t) {
             accept_paused_until = None;
@@ -132,48 +144,51 @@ pub fn serve(
         let mut ready: Vec<usize> = Vec::new();
         for ev in events.iter() {
             if ev.token() == LISTENER {
-                loop {
-                    match listener.accept() {
-                        Ok((mut stream, _)) => {
-                            stats.accepted += 1;
-                            if conns.len() >= limits.max_connections {
-                                evict_oldest_reader(&mut conns, &poll, &mut stats);
-                            }
-                            let id = next;
-                            next = next.wrapping_add(1) % LISTENER.0;
-                            poll.registry().register(
-                                &mut stream,
-                                Token(id),
-                                Interest::READABLE | Interest::WRITABLE,
-                            )?;
-                            conns.insert(
-                                id,
-                                Conn {
-                                    stream,
-                                    state: State::Reading(Vec::new()),
-                                    deadline: now + limits.idle_timeout,
-                                    opened: now,
-                                },
-                            );
-                            ready.push(id);
-                        }
-                        Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                        Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-                        Err(e) => {
-                            // Out of file descriptors, most likely: the connection stays in the
-                            // backlog, so pause accepting rather than spin on it.
-                            stats.accept_errors += 1;
-                            log(&format!(
-                                "status page: cannot accept a connection ({e}); pausing 100 ms"
-                            ));
-                            poll.registry().deregister(&mut listener)?;
-                            accept_paused_until = Some(now + Duration::from_millis(100));
-                            break;
-                        }
-                    }
-                }
+                accept_pending = true;
             } else {
                 ready.push(ev.token().0);
+            }
+        }
+        let mut accepted = 0;
+        while accept_pending && accept_paused_until.is_none() && accepted < per_turn {
+            match listener.accept() {
+                Ok((mut stream, _)) => {
+                    accepted += 1;
+                    stats.accepted += 1;
+                    if conns.len() >= limits.max_connections {
+                        evict_oldest_reader(&mut conns, &poll, &mut stats);
+                    }
+                    let id = next;
+                    next = next.wrapping_add(1) % LISTENER.0;
+                    seq += 1;
+                    poll.registry().register(
+                        &mut stream,
+                        Token(id),
+                        Interest::READABLE | Interest::WRITABLE,
+                    )?;
+                    conns.insert(
+                        id,
+                        Conn {
+                            stream,
+                            state: State::Reading(Vec::new()),
+                            deadline: now + limits.idle_timeout,
+                            seq,
+                        },
+                    );
+                    ready.push(id);
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => accept_pending = false,
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => {
+                    // Out of file descriptors, most likely: the connection stays in the
+                    // backlog, so pause accepting rather than spin on it.
+                    stats.accept_errors += 1;
+                    log(&format!(
+                        "status page: cannot accept a connection ({e}); pausing 100 ms"
+                    ));
+                    poll.registry().deregister(&mut listener)?;
+                    accept_paused_until = Some(now + Duration::from_millis(100));
+                }
             }
         }
         for id in ready {
@@ -207,8 +222,8 @@ fn evict_oldest_reader(conns: &mut HashMap<usize, Conn>, poll: &Poll, stats: &mu
     let pick = conns
         .iter()
         .filter(|(_, c)| matches!(c.state, State::Reading(_)))
-        .min_by_key(|(_, c)| c.opened)
-        .or_else(|| conns.iter().min_by_key(|(_, c)| c.opened))
+        .min_by_key(|(_, c)| c.seq)
+        .or_else(|| conns.iter().min_by_key(|(_, c)| c.seq))
         .map(|(k, _)| *k);
     if let Some(mut c) = pick.and_then(|k| conns.remove(&k)) {
         stats.evicted += 1;

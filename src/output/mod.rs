@@ -12,7 +12,7 @@ pub mod udp;
 use crate::config::{LocalFrame, SiteConfig};
 use crate::control::Mode;
 use crate::estimate::localiser::Estimate;
-use crate::types::{Detection, PtzPose, RgbImage, Roi};
+use crate::types::{Detection, PtzPose, Roi};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -40,7 +40,8 @@ impl OutputError {
 pub struct FrameOutput {
     pub index: u64,
     pub t_s: f64,
-    pub image: Arc<RgbImage>,
+    /// As captured: an output that wants RGB converts it on its own thread.
+    pub image: Arc<crate::capture::convert::Pixels>,
     pub detection: Option<Detection>,
     pub rois: Vec<Roi>,
     pub pose: PtzPose,

@@ -8,7 +8,7 @@
 //! costs the pipeline one `Arc` clone per frame.
 
 use super::{overlay, OutputError, Record};
-use crate::types::{Detection, RgbImage, Roi};
+use crate::types::{Detection, Roi};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -49,7 +49,8 @@ pub struct ServiceState {
 /// The latest frame and what was found in it.
 pub struct FrameView {
     pub index: u64,
-    pub image: Arc<RgbImage>,
+    /// As captured; converted to RGB when the page asks for the frame, on the server's thread.
+    pub image: Arc<crate::capture::convert::Pixels>,
     pub detection: Option<Detection>,
     pub rois: Vec<Roi>,
     /// The lock state of this frame's step ("locked" or "searching"), sent with its JPEG so the
@@ -204,7 +205,7 @@ impl StatusBoard {
                 f.lock,
             )
         };
-        let mut img = (*image).clone();
+        let mut img = image.rgb().into_owned();
         for r in &rois {
             overlay::draw_rect(&mut img, r, overlay::ROI);
         }
@@ -316,6 +317,7 @@ fn route(board: &StatusBoard, q: u8, path: &str) -> super::http::Response {
 mod tests {
     use super::*;
     use crate::types::Ellipse;
+    use crate::types::RgbImage;
 
     /// The track kept for the plots spans at most a minute and 1500 points; `/state` sends at
     /// most 300 of them.
@@ -372,7 +374,7 @@ mod tests {
         }
         board.set_frame(FrameView {
             index: 1,
-            image: Arc::new(img),
+            image: Arc::new(img.into()),
             detection: Some(Detection::fitted(
                 Ellipse::normalised(160.0, 120.0, 50.0, 30.0, 0.3),
                 0.9,

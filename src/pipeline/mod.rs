@@ -3,6 +3,7 @@
 //! interpolated to it; nothing here knows whether the frame came from a camera, a recording or
 //! the simulator. The service drives it from its pipeline thread, the simulator on virtual time.
 
+pub mod proposals;
 pub mod search;
 
 use crate::config::Config;
@@ -12,6 +13,7 @@ use crate::estimate::localiser::{Estimate, Localiser, LocaliserParams};
 use crate::estimate::EstimateError;
 use crate::ptz::Commands;
 use crate::types::{Detection, Frame, PtzPose, Roi, StageId};
+use proposals::ProposalParams;
 
 /// Errors building a pipeline: a setting out of range, or a model that does not load.
 #[derive(Debug, thiserror::Error)]
@@ -116,7 +118,16 @@ pub struct Pipeline {
     last_t: Option<f64>,
     ever_tracked: bool,
     reset_counter: u8,
+    proposal_params: ProposalParams,
+    /// The budgeted search's state: frames searched, the next window in turn, and the
+    /// proposals the detector found nothing in lately (with the time).
+    search_frames: u64,
+    next_window: usize,
+    rejected: Vec<(proposals::Proposal, f64)>,
 }
+
+/// A proposal the detector found nothing in ranks lower for this long.
+const REJECTED_FOR_S: f64 = 1.0;
 
 impl Pipeline {
     /// A pipeline from its parts; `nominal_period_s` stands in for the interval before the
@@ -135,7 +146,18 @@ impl Pipeline {
             last_t: None,
             ever_tracked: false,
             reset_counter: 0,
+            proposal_params: ProposalParams::default(),
+            search_frames: 0,
+            next_window: 0,
+            rejected: Vec::new(),
         }
+    }
+
+    /// The colour test of the search's proposals (the marker's colour and the traditional
+    /// detector's thresholds).
+    pub fn with_proposals(mut self, p: ProposalParams) -> Self {
+        self.proposal_params = p;
+        self
     }
 
     /// The pipeline `cfg` describes, for frames of `width`×`height` at `fps`: its detector, its
@@ -151,7 +173,13 @@ impl Pipeline {
         let detector = crate::detect::build(cfg.detect.detector, &cfg.detect)?;
         let lp = localiser_params(cfg, width, height, fps);
         let localiser = Localiser::new(lp, cfg.filter.kind, seed)?;
-        Ok(Pipeline::new(controller, detector, localiser, 1.0 / fps))
+        let proposals = ProposalParams {
+            colour: cfg.led_colour,
+            level_min: cfg.detect.traditional.green_min,
+            margin: cfg.detect.traditional.green_margin,
+            max_extent_px: 2 * cfg.controller.roi_px,
+        };
+        Ok(Pipeline::new(controller, detector, localiser, 1.0 / fps).with_proposals(proposals))
     }
 
     pub fn controller(&self) -> &Controller {
@@ -213,14 +241,20 @@ impl Pipeline {
         self.last_t = Some(t);
 
         obs.entering(StageId::Detect);
-        let rois = self.controller.plan(t, pose);
-        let detection = search::detect_with_second_look(
-            self.detector.as_mut(),
-            &frame.image,
-            &rois,
-            &self.controller,
-            Some(pose),
-        );
+        let planned = self.controller.plan(t, pose);
+        let budget = self.controller.params().search_budget as usize;
+        let (rois, detection) = if planned.len() >= 2 && budget > 0 && self.detector.costly() {
+            self.search_on_budget(frame, &planned, pose, budget)
+        } else {
+            let d = search::detect_with_second_look(
+                self.detector.as_mut(),
+                &frame.image,
+                &planned,
+                &self.controller,
+                Some(pose),
+            );
+            (planned, d)
+        };
         obs.left(StageId::Detect);
 
         obs.entering(StageId::Control);
@@ -255,6 +289,70 @@ impl Pipeline {
             reset_counter: self.reset_counter,
             dt_s,
         }
+    }
+}
+
+impl Pipeline {
+    /// A search frame of at most `budget` detector runs: the LED-colour proposals by their LED
+    /// pixels (a quarter of them per rejection lately), and the sliding `windows` in turn, one at least every
+    /// other frame (so a ring the colour pass misses is still found, within 2·15/budget frames
+    /// on a 1080p frame) and all of the budget when there are no proposals.
+    fn search_on_budget(
+        &mut self,
+        frame: &Frame,
+        windows: &[Roi],
+        pose: &PtzPose,
+        budget: usize,
+    ) -> (Vec<Roi>, Option<Detection>) {
+        let t = frame.t_s;
+        self.search_frames += 1;
+        self.rejected.retain(|r| t - r.1 <= REJECTED_FOR_S);
+        let mut props = proposals::led_blobs(&frame.image, &self.proposal_params);
+        // Rejections lately at about the same place: each divides a candidate's rank by 4 (up
+        // to 64), so that a blob the detector keeps finding nothing in (a green object of the
+        // scene) soon yields to a weaker one, but not to a speck (a ring can appear in front of
+        // the object without growing its blob). A candidate that grew since its last rejection (more LED pixels
+        // or a larger extent: the ring may have appeared in it) counts as fresh.
+        let rejections = |p: &proposals::Proposal| -> u32 {
+            let near = || {
+                self.rejected.iter().filter(|(q, _)| {
+                    (p.u - q.u).hypot(p.v - q.v) <= q.radius_px.max(p.radius_px).max(32.0)
+                })
+            };
+            let Some((last, _)) = near().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+                return 0;
+            };
+            if p.score as f64 > 1.1 * last.score as f64 || p.radius_px > 1.1 * last.radius_px + 4.0
+            {
+                return 0;
+            }
+            near().count().min(3) as u32
+        };
+        props.sort_by_key(|p| std::cmp::Reverse(p.score >> (2 * rejections(p))));
+        let window_turn = usize::from(self.search_frames.is_multiple_of(2)).min(budget);
+        let n_props = props.len().min(budget - window_turn);
+        let n_windows = (budget - n_props).min(windows.len());
+        let chosen: Vec<(Roi, proposals::Proposal)> = props[..n_props]
+            .iter()
+            .filter_map(|p| Some((self.controller.look_around(p.u, p.v, p.radius_px)?, *p)))
+            .collect();
+        let prop_rois: Vec<Roi> = chosen.iter().map(|c| c.0).collect();
+        let turn: Vec<Roi> = (0..n_windows)
+            .map(|i| windows[(self.next_window + i) % windows.len()])
+            .collect();
+        self.next_window = (self.next_window + n_windows) % windows.len();
+        let look = search::search_budgeted(
+            self.detector.as_mut(),
+            &frame.image,
+            &prop_rois,
+            &turn,
+            &self.controller,
+            Some(pose),
+        );
+        for i in look.rejected {
+            self.rejected.push((chosen[i].1, t));
+        }
+        (look.looked, look.detection)
     }
 }
 
@@ -298,7 +396,7 @@ mod tests {
         Frame {
             index,
             t_s: index as f64 * 0.1,
-            image,
+            image: image.into(),
         }
     }
 
@@ -362,5 +460,94 @@ mod tests {
         assert_eq!(last.reset_counter, 1);
         assert_eq!(last.mode, Mode::Track);
         assert_eq!(last.rois.len(), 1, "tracking looks at one ROI");
+    }
+
+    /// [`White`] as costly as the CNN: its searches keep to the budget.
+    struct CostlyWhite;
+
+    impl Detector for CostlyWhite {
+        fn name(&self) -> &'static str {
+            "costly white"
+        }
+        fn costly(&self) -> bool {
+            true
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            White.detect(roi)
+        }
+    }
+
+    /// A 1080p pipeline searching from the start, with the search budget given.
+    fn searching_1080p(budget: u32) -> Pipeline {
+        let (w, h) = (1920, 1080);
+        let params = ControllerParams {
+            search_budget: budget,
+            ..ControllerParams::default()
+        };
+        let c = Controller::new(params, ZoomTable::paper(), w, h).unwrap();
+        let lp = LocaliserParams::paper(w as f64, h as f64, 12.5);
+        let l = Localiser::new(lp, RangeFilter::ApfEccentric, 1).unwrap();
+        Pipeline::new(c, Box::new(CostlyWhite), l, 0.08)
+    }
+
+    fn frame_1080p(index: u64, white_at: (u32, u32), green_blob: bool) -> Frame {
+        let mut image = RgbImage::from_pixel(1920, 1080, image::Rgb([30, 30, 30]));
+        let (x, y) = white_at;
+        if green_blob {
+            for dy in 0..12 {
+                for dx in 0..12 {
+                    image.put_pixel(x + dx - 6, y + dy - 6, image::Rgb([20, 220, 40]));
+                }
+            }
+        }
+        image.put_pixel(x, y, image::Rgb([255, 255, 255]));
+        Frame {
+            index,
+            t_s: index as f64 * 0.08,
+            image: image.into(),
+        }
+    }
+
+    /// The budgeted search (issue 23): a ring the colour pass sees is found on the first search
+    /// frame through its proposal; one it does not see (no LED colour) is found by the windows
+    /// in turn, within 2·15/budget frames; no search frame runs the detector more than the
+    /// budget allows (plus one second look); budget 0 runs all 15 windows a frame.
+    #[test]
+    fn the_budgeted_search_finds_by_proposal_and_by_windows_in_turn() {
+        let pose = PtzPose {
+            pan_rad: 0.0,
+            tilt_rad: 0.2,
+            zoom_state: 0,
+            zoom_pos: 0.0,
+        };
+        let mut p = searching_1080p(2);
+        let s = p.step(&frame_1080p(0, (1700, 900), true), &pose);
+        assert!(s.detection.is_some(), "found through the proposal");
+        assert!(s.rois.len() <= 2, "{:?}", s.rois);
+        let d = s.detection.unwrap();
+        assert!((d.ellipse.u - 1700.0).abs() < 1.0 && (d.ellipse.v - 900.0).abs() < 1.0);
+
+        for budget in [1u32, 2, 4] {
+            let mut p = searching_1080p(budget);
+            let found = (0..40u64).find_map(|k| {
+                let s = p.step(&frame_1080p(k, (1700, 900), false), &pose);
+                assert!(
+                    s.rois.len() <= budget as usize + 1,
+                    "budget {budget}: {} ROIs",
+                    s.rois.len()
+                );
+                s.detection.map(|_| k)
+            });
+            let k = found.unwrap_or_else(|| panic!("budget {budget}: never found"));
+            assert!(
+                k < 2 * 15 / budget as u64 + 1,
+                "budget {budget}: found at frame {k}"
+            );
+        }
+
+        let mut p = searching_1080p(0);
+        let s = p.step(&frame_1080p(0, (1700, 900), false), &pose);
+        assert_eq!(s.rois.len(), 15);
+        assert!(s.detection.is_some());
     }
 }

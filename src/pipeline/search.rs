@@ -2,17 +2,18 @@
 //! ROIs the controller planned, the second look at a search's find, the look where the
 //! detector's proposal points, and the two gates on answers no LED pixels confirm.
 
+use crate::capture::convert::Pixels;
 use crate::control::{sliding_windows, ControlError, Controller, ControllerParams};
 use crate::detect::Detector;
 use crate::ptz::ZoomTable;
-use crate::types::{Detection, PtzPose, RgbImage, Roi};
+use crate::types::{Detection, PtzPose, Roi};
 
 /// The marker in a whole image, as `ptzloc detect` looks: an image of at most `p.roi_px` a side
 /// is one ROI; a larger one is searched as the appliance searches a frame (the sliding windows,
 /// then the second look, or the look where the detector's proposal points).
 pub fn search_image(
     det: &mut dyn Detector,
-    image: &RgbImage,
+    image: &Pixels,
     p: &ControllerParams,
 ) -> Result<Option<Detection>, ControlError> {
     let (w, h) = image.dimensions();
@@ -25,7 +26,7 @@ pub fn search_image(
 }
 
 /// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
-pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) -> Option<Detection> {
+pub fn detect_in_rois(det: &mut dyn Detector, image: &Pixels, rois: &[Roi]) -> Option<Detection> {
     best_in_rois(det, image, rois, &|_| true)
 }
 
@@ -39,7 +40,7 @@ pub fn detect_in_rois(det: &mut dyn Detector, image: &RgbImage, rois: &[Roi]) ->
 /// tracking at `pose` when its size is off the track's ([`Controller::size_plausible`]).
 pub fn detect_with_second_look(
     det: &mut dyn Detector,
-    image: &RgbImage,
+    image: &Pixels,
     rois: &[Roi],
     controller: &Controller,
     pose: Option<&PtzPose>,
@@ -47,18 +48,14 @@ pub fn detect_with_second_look(
     // Several ROIs: the search's windows (also while tracking, when the marker's predicted
     // direction falls outside the frame).
     let searching = rois.len() >= 2;
-    let needs_fit = searching && controller.params().acquire_needs_fit && det.confirms();
-    // Tracking: an answer no LED pixels confirm must have about the size the track expects.
-    let keep = |d: &Detection| {
-        d.confirmed()
-            || (!needs_fit
-                && pose.is_none_or(|p| controller.size_plausible(d.ellipse.diameter(), p)))
-    };
+    let confirms = det.confirms();
+    let keep = |d: &Detection| kept(d, searching, confirms, controller, pose);
     let Some(first) = best_in_rois(det, image, rois, &keep) else {
         if !searching {
             return None;
         }
-        let roi = controller.look_at(&det.propose(image)?)?;
+        // The whole frame in RGB: only here, and only in the full search (`search_budget = 0`).
+        let roi = controller.look_at(&det.propose(&image.rgb())?)?;
         return best_in_rois(det, image, &[roi], &keep);
     };
     match controller.second_look(&first, rois) {
@@ -67,16 +64,92 @@ pub fn detect_with_second_look(
     }
 }
 
+/// Whether an answer counts. While searching with `acquire_needs_fit` and a detector that
+/// confirms, only one the LED pixels confirm; otherwise, one no LED pixels confirm must have
+/// about the size the track expects at `pose`.
+fn kept(
+    d: &Detection,
+    searching: bool,
+    confirms: bool,
+    controller: &Controller,
+    pose: Option<&PtzPose>,
+) -> bool {
+    let needs_fit = searching && controller.params().acquire_needs_fit && confirms;
+    d.confirmed()
+        || (!needs_fit && pose.is_none_or(|p| controller.size_plausible(d.ellipse.diameter(), p)))
+}
+
+/// What one budgeted search frame looked at and found.
+#[derive(Debug, Clone)]
+pub struct SearchLook {
+    pub detection: Option<Detection>,
+    /// Every ROI the detector ran on, in order: the proposals', the windows', a second look.
+    pub looked: Vec<Roi>,
+    /// Indexes into the proposals of those where nothing that counts was found.
+    pub rejected: Vec<usize>,
+}
+
+/// A search frame on a budget: the detector on the `proposals`' ROIs and on the `windows`
+/// given (the caller chose how many of each), the best answer that counts kept; one found in a
+/// window gets the second look [`Controller::second_look`] gives, as the full search does.
+pub fn search_budgeted(
+    det: &mut dyn Detector,
+    image: &Pixels,
+    proposals: &[Roi],
+    windows: &[Roi],
+    controller: &Controller,
+    pose: Option<&PtzPose>,
+) -> SearchLook {
+    let confirms = det.confirms();
+    let keep = |d: &Detection| kept(d, true, confirms, controller, pose);
+    let mut rejected = Vec::new();
+    // The best answer and the window it was found in (None: a proposal's ROI).
+    let mut best: Option<(Detection, Option<Roi>)> = None;
+    for (i, roi) in proposals.iter().chain(windows).enumerate() {
+        match best_in_rois(det, image, std::slice::from_ref(roi), &keep) {
+            Some(d) if best.as_ref().is_none_or(|(b, _)| d.score > b.score) => {
+                best = Some((d, (i >= proposals.len()).then_some(*roi)));
+            }
+            Some(_) => {}
+            None if i < proposals.len() => rejected.push(i),
+            None => {}
+        }
+    }
+    let mut looked: Vec<Roi> = proposals.iter().chain(windows).copied().collect();
+    let detection = best.map(|(first, window)| {
+        // Found in a window: a second look where the ring's own size asks for a much smaller
+        // ROI (a proposal's ROI is already that).
+        let side = |r: &Roi| r.w.max(r.h);
+        let second = window.and_then(|w| {
+            controller
+                .look_at(&first)
+                .filter(|r| 3 * side(r) < 2 * side(&w))
+        });
+        match second {
+            Some(roi) => {
+                looked.push(roi);
+                best_in_rois(det, image, &[roi], &keep).unwrap_or(first)
+            }
+            None => first,
+        }
+    });
+    SearchLook {
+        detection,
+        looked,
+        rejected,
+    }
+}
+
 /// The best-scoring answer over `rois` that `keep` accepts (given in frame pixels).
 fn best_in_rois(
     det: &mut dyn Detector,
-    image: &RgbImage,
+    image: &Pixels,
     rois: &[Roi],
     keep: &dyn Fn(&Detection) -> bool,
 ) -> Option<Detection> {
     let mut best: Option<Detection> = None;
     for roi in rois {
-        let crop = roi.crop(image);
+        let crop = image.crop(roi);
         let Some(d) = det.detect(&crop) else {
             continue;
         };
@@ -91,7 +164,7 @@ fn best_in_rois(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::types::{Ellipse, NetworkEllipse, Provenance};
+    use crate::types::{Ellipse, NetworkEllipse, Provenance, RgbImage};
 
     /// Sees a "ring" (the one white pixel of the image) only in crops at most `max_side` px wide,
     /// as the network sees a flat far ring only in a small ROI; proposes `proposal`.
@@ -165,10 +238,10 @@ mod tests {
         }
     }
 
-    fn frame() -> RgbImage {
+    fn frame() -> Pixels {
         let mut img = RgbImage::new(1920, 1080);
         img.put_pixel(1000, 500, image::Rgb([255, 255, 255]));
-        img
+        img.into()
     }
 
     #[test]

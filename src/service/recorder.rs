@@ -114,7 +114,7 @@ impl Recorder {
         let f = std::fs::File::create(self.dir.join(&name))?;
         let mut w = std::io::BufWriter::new(f);
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut w, 90)
-            .encode_image(p.image.as_ref())
+            .encode_image(p.image.rgb().as_ref())
             .map_err(std::io::Error::other)?;
         w.flush()?;
         let line = serde_json::json!({

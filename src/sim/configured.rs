@@ -19,6 +19,7 @@ pub struct FromConfig {
     pub ptz_protocol: Option<EmulatedProtocol>,
     /// `[source.faults] camera_silent_s = [start, duration]`: the camera's outage, [start, end).
     pub ptz_outage_s: Option<(f64, f64)>,
+    pub marker_hidden_s: Option<(f64, f64)>,
     /// What the file says that the simulator does not use, one line each.
     pub unused: Vec<String>,
 }
@@ -66,22 +67,17 @@ pub fn from_config(cfg: &Config, written: &[String]) -> FromConfig {
             out.fps = has("source.fps").then_some(*fps);
             out.size = (has("source.width") || has("source.height")).then_some((*width, *height));
             out.ptz_outage_s = faults.camera_silent_s.map(|(a, d)| (a, a + d));
+            out.marker_hidden_s = faults.marker_hidden_s.map(|(a, d)| (a, a + d));
             if has("source.repeat") {
                 out.unused.push(
                     "[source] repeat: the simulator flies the trajectory once (or --frames)".into(),
                 );
             }
-            for k in [
-                "source_stall_s",
-                "marker_hidden_s",
-                "corrupt_frames",
-                "hang_stage",
-                "hang_s",
-            ] {
+            for k in ["source_stall_s", "corrupt_frames", "hang_stage", "hang_s"] {
                 if has(&format!("source.faults.{k}")) {
                     out.unused.push(format!(
                         "[source.faults] {k}: a fault of the service's threads and capture; \
-                         the simulator runs camera_silent_s only"
+                         the simulator runs camera_silent_s and marker_hidden_s only"
                     ));
                 }
             }

@@ -195,7 +195,7 @@ impl FrameSource for LiveSim {
             return Ok(Some(Frame {
                 index: k,
                 t_s: t_exp,
-                image,
+                image: image.into(),
             }));
         }
     }

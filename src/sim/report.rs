@@ -47,7 +47,12 @@ pub struct StageCounts {
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct LockReport {
     pub losses: usize,
+    /// Simulated times of the losses (the first frame searching again).
+    pub lost_at_s: Vec<f64>,
     pub reacquisitions_s: Vec<f64>,
+    /// Locks (a search turning into a track) on a detection that is not the marker: the
+    /// centre farther than max(10 px, a) from the true ring's, or the ring out of view.
+    pub false_locks: usize,
     pub reacquisition_mean_s: Option<f64>,
     pub time_tracking_fraction: f64,
 }
@@ -100,6 +105,20 @@ fn median(v: &mut [f64]) -> Option<f64> {
 
 fn rmse(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt())
+}
+
+/// Whether the frame's detection is the marker: its centre within max(10 px, a) of the true
+/// ring's, the ring in view (the criterion of [`DetectionReport`]'s hits).
+fn on_marker(f: &FrameRecord, size: (f64, f64)) -> bool {
+    match (f.truth_px, f.detection) {
+        (Some((u, v, d)), Some(det))
+            if (0.0..size.0).contains(&u) && (0.0..size.1).contains(&v) =>
+        {
+            ((det.ellipse.u - u).powi(2) + (det.ellipse.v - v).powi(2)).sqrt()
+                <= (d / 2.0).max(10.0)
+        }
+        _ => false,
+    }
 }
 
 fn detection_report(
@@ -194,6 +213,8 @@ impl Report {
             })
             .collect();
         let mut losses = 0;
+        let mut lost_at_s = Vec::new();
+        let mut false_locks = 0;
         let mut reacq = Vec::new();
         let mut lost_at: Option<f64> = None;
         let mut prev = Mode::Search;
@@ -206,8 +227,12 @@ impl Report {
                 (Mode::Track, Mode::Search) => {
                     losses += 1;
                     lost_at = Some(f.t_s);
+                    lost_at_s.push(f.t_s);
                 }
                 (Mode::Search, Mode::Track) => {
+                    if !on_marker(f, (o.width as f64, o.height as f64)) {
+                        false_locks += 1;
+                    }
                     if let Some(t) = lost_at.take() {
                         reacq.push(f.t_s - t);
                     }
@@ -252,6 +277,8 @@ impl Report {
                 }),
             lock: LockReport {
                 losses,
+                lost_at_s,
+                false_locks,
                 reacquisition_mean_s: (!reacq.is_empty()).then(|| mean(&reacq)),
                 reacquisitions_s: reacq,
                 time_tracking_fraction: if processed.is_empty() {

@@ -77,6 +77,9 @@ pub struct SimOptions {
     pub ptz_protocol: Option<EmulatedProtocol>,
     /// Simulated times [start, end) during which the camera answers nothing (fault runs).
     pub ptz_outage_s: Option<(f64, f64)>,
+    /// Simulated times [start, end) during which the marker is out of sight (it is rendered
+    /// nowhere): a loss and a re-acquisition in every run, for the search's figures.
+    pub marker_hidden_s: Option<(f64, f64)>,
 }
 
 impl Default for SimOptions {
@@ -98,6 +101,7 @@ impl Default for SimOptions {
             overlay: false,
             ptz_protocol: None,
             ptz_outage_s: None,
+            marker_hidden_s: None,
         }
     }
 }
@@ -435,8 +439,16 @@ fn render_frame(
     rec.truth_px = vm
         .project(rec.truth_m)
         .map(|(u, v, depth)| (u, v, ring_m * vm.focal() / depth.max(1e-6)));
-    let r0 = robot_pose(scenario, t_traj - exposure / 2.0);
-    let r1 = robot_pose(scenario, t_traj + exposure / 2.0);
+    let mut r0 = robot_pose(scenario, t_traj - exposure / 2.0);
+    let mut r1 = robot_pose(scenario, t_traj + exposure / 2.0);
+    if o.marker_hidden_s
+        .is_some_and(|(a, b)| (a..b).contains(&t_exp))
+    {
+        // Out of sight: behind the camera, in no view (the estimate's truth stays the path's).
+        r0.position = [-1000.0, 0.0, 0.0];
+        r1.position = r0.position;
+        rec.truth_px = None;
+    }
     let tr = Instant::now();
     let image = renderer.render(k, &v0, &v1, &r0, &r1);
     rec.render_wall_s = tr.elapsed().as_secs_f64();
@@ -529,7 +541,7 @@ pub fn run(
         let frame = Frame {
             index: k,
             t_s: t_exp,
-            image,
+            image: image.into(),
         };
         let step = pipeline.step(&frame, &pose);
         busy_until = start + o.cost_per_frame_s + o.cost_per_window_s * step.rois.len() as f64;
@@ -549,7 +561,7 @@ pub fn run(
         rec.pose = Some(pose);
         rec.windows = step.rois.len();
         if o.keep_frames {
-            let mut image = frame.image;
+            let mut image = frame.image.into_rgb();
             if o.overlay {
                 draw_overlay(&mut image, &step.rois, &rec);
             }

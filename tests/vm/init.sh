@@ -71,7 +71,8 @@ sleep 0.5
 /bin/ptzloc run --config /etc/ptzloc-vm.toml >/tmp/run.out 2>/tmp/run.err &
 svc=$!
 i=0
-while ! grep -q "first frame processed" /tmp/run.err && [ $i -lt 300 ] && kill -0 $svc 2>/dev/null; do
+# The CNN's model is optimised at start: slow under emulation (no KVM), so up to 2 minutes.
+while ! grep -q "first frame processed" /tmp/run.err && [ $i -lt 1200 ] && kill -0 $svc 2>/dev/null; do
   sleep 0.1
   i=$((i + 1))
 done

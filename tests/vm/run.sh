@@ -123,6 +123,9 @@ objcopy --strip-debug "$bin" "$root/bin/ptzloc"
 done
 cp "$here/init.sh" "$root/init"
 cp "$here/ptzloc-vm.toml" "$root/etc/ptzloc-vm.toml"
+# The CNN's model where the installed binary looks for it.
+mkdir -p "$root/usr/share/ptzloc"
+cp "$here/../../models/ellipse_cnn.onnx" "$root/usr/share/ptzloc/"
 chmod +x "$root/init" "$root/bin/busybox"
 (cd "$root" && find . | cpio -o -H newc --quiet) >"$work/initramfs.cpio"
 say "initramfs $(du -m "$work/initramfs.cpio" | cut -f1) MiB ($kpkg, $(basename "$bin") $(du -m "$root/bin/ptzloc" | cut -f1) MiB)"
