@@ -60,9 +60,10 @@ proptest! {
         }
     }
 
-    /// Any text as a Panasonic reply body, and as the data of #APC / #GZ replies.
+    /// Any text as a Panasonic reply body, and as the data of #APC / #GZ replies (multi-byte
+    /// characters among the digits: the fuzzer's `aPC80B\u{d690}…` cut a character in two).
     #[test]
-    fn panasonic_replies(s in ".{0,64}", hex in "[0-9A-Fa-fxZ]{0,12}") {
+    fn panasonic_replies(s in ".{0,64}", hex in "[0-9A-Fa-fxZÖé€]{0,12}") {
         use ptzloc::ptz::panasonic::{parse_apc, parse_reply, parse_zoom};
         let _ = parse_reply(&s);
         for r in [format!("aPC{hex}"), format!("gz{hex}"), s.clone()] {

@@ -114,7 +114,8 @@ pub fn parse_apc(reply: &str) -> Result<(u32, u32), PtzError> {
     let data = reply
         .strip_prefix("aPC")
         .ok_or_else(|| PtzError::Garbled(format!("expected aPC…, got {reply:?}")))?;
-    if data.len() != 8 {
+    // ASCII first: the fields are cut at byte 4, which must not fall inside a character.
+    if data.len() != 8 || !data.is_ascii() {
         return Err(PtzError::Garbled(format!(
             "aPC needs 8 hex digits, got {data:?}"
         )));
@@ -413,6 +414,15 @@ impl PtzCamera for PanasonicCamera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fuzzer's find (fuzz/fuzz_targets/camera_replies.rs): 8 bytes of data whose 5th
+    /// byte is inside a character; the fields were cut there and the worker panicked.
+    #[test]
+    fn an_apc_reply_with_a_multibyte_character_is_garbled_not_a_panic() {
+        let e = parse_apc("aPC80B\u{590}\u{4}08").unwrap_err();
+        assert!(matches!(e, PtzError::Garbled(_)), "{e}");
+        assert_eq!(parse_apc("aPC80008000").unwrap(), (0x8000, 0x8000));
+    }
 
     #[test]
     fn commands_have_the_documented_text() {
