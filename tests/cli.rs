@@ -338,7 +338,7 @@ fn a_slow_frame_rate_runs() {
 // The child is reaped by wait4 (for its rusage), not by Child::wait.
 #[allow(clippy::zombie_processes)]
 fn peak_rss_of(args: &[&str]) -> (Option<i32>, String, f64) {
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_ptzloc"))
+    let child = ptzloc_command()
         .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::null())
