@@ -79,6 +79,17 @@ pub enum Reply {
     OutOfRange(String),
 }
 
+/// A reply as an error message shows it: quoted and escaped, at most 40 characters of it (a
+/// camera's reply may be 64 KiB of anything; the message stays a line).
+fn shown(s: &str) -> String {
+    let head: String = s.chars().take(40).collect();
+    if head.len() == s.len() {
+        format!("{s:?}")
+    } else {
+        format!("{head:?}… ({} bytes)", s.len())
+    }
+}
+
 /// Parses a reply body (surrounding whitespace and quotes allowed).
 pub fn parse_reply(body: &str) -> Result<Reply, PtzError> {
     let b = body.trim().trim_matches('"');
@@ -86,7 +97,7 @@ pub fn parse_reply(body: &str) -> Result<Reply, PtzError> {
         return Err(PtzError::Garbled("empty reply".into()));
     }
     if !b.is_ascii() || b.chars().any(|c| c.is_ascii_control()) {
-        return Err(PtzError::Garbled(format!("{b:?}")));
+        return Err(PtzError::Garbled(shown(b)));
     }
     if let Some(rest) = b.strip_prefix("eR").or_else(|| b.strip_prefix("ER")) {
         let (code, what) = rest.split_once(':').unwrap_or((rest, ""));
@@ -94,7 +105,10 @@ pub fn parse_reply(body: &str) -> Result<Reply, PtzError> {
             "1" => Ok(Reply::Unsupported(what.into())),
             "2" => Ok(Reply::Busy(what.into())),
             "3" => Ok(Reply::OutOfRange(what.into())),
-            _ => Err(PtzError::Garbled(format!("unknown error reply {b:?}"))),
+            _ => Err(PtzError::Garbled(format!(
+                "unknown error reply {}",
+                shown(b)
+            ))),
         };
     }
     Ok(Reply::Ok(b.to_string()))
@@ -103,7 +117,8 @@ pub fn parse_reply(body: &str) -> Result<Reply, PtzError> {
 fn hex_field(s: &str, what: &str) -> Result<u32, PtzError> {
     if s.is_empty() || !s.chars().all(|c| c.is_ascii_hexdigit()) {
         return Err(PtzError::Garbled(format!(
-            "{what}: {s:?} is not hexadecimal"
+            "{what}: {} is not hexadecimal",
+            shown(s)
         )));
     }
     u32::from_str_radix(s, 16).map_err(|e| PtzError::Garbled(format!("{what}: {e}")))
@@ -113,11 +128,12 @@ fn hex_field(s: &str, what: &str) -> Result<u32, PtzError> {
 pub fn parse_apc(reply: &str) -> Result<(u32, u32), PtzError> {
     let data = reply
         .strip_prefix("aPC")
-        .ok_or_else(|| PtzError::Garbled(format!("expected aPC…, got {reply:?}")))?;
+        .ok_or_else(|| PtzError::Garbled(format!("expected aPC…, got {}", shown(reply))))?;
     // ASCII first: the fields are cut at byte 4, which must not fall inside a character.
     if data.len() != 8 || !data.is_ascii() {
         return Err(PtzError::Garbled(format!(
-            "aPC needs 8 hex digits, got {data:?}"
+            "aPC needs 8 hex digits, got {}",
+            shown(data)
         )));
     }
     Ok((
@@ -131,10 +147,11 @@ pub fn parse_zoom(reply: &str) -> Result<u32, PtzError> {
     let data = reply
         .strip_prefix("gz")
         .or_else(|| reply.strip_prefix("axz"))
-        .ok_or_else(|| PtzError::Garbled(format!("expected gz…, got {reply:?}")))?;
+        .ok_or_else(|| PtzError::Garbled(format!("expected gz…, got {}", shown(reply))))?;
     if data.len() != 3 {
         return Err(PtzError::Garbled(format!(
-            "zoom needs 3 hex digits, got {data:?}"
+            "zoom needs 3 hex digits, got {}",
+            shown(data)
         )));
     }
     hex_field(data, "zoom")
@@ -335,7 +352,8 @@ impl PtzCamera for PanasonicCamera {
         if reply != want {
             self.last_sent = None;
             return Err(PtzError::Garbled(format!(
-                "{text}: expected {want:?}, got {reply:?}"
+                "{text}: expected {want:?}, got {}",
+                shown(&reply)
             )));
         }
         if matches!(
@@ -414,6 +432,26 @@ impl PtzCamera for PanasonicCamera {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fuzzer's second find: 70 bytes of control characters were echoed whole, escaped to
+    /// six characters each. A reply is shown by at most 40 of its characters.
+    #[test]
+    fn a_long_garbled_reply_gives_a_short_message() {
+        let reply = format!("B\u{590}{}", "\u{16}".repeat(5000));
+        for e in [
+            parse_reply(&reply).unwrap_err(),
+            parse_apc(&reply).unwrap_err(),
+            parse_zoom(&reply).unwrap_err(),
+        ] {
+            let m = e.to_string();
+            assert!(m.len() < 400, "{} bytes: {m}", m.len());
+            assert!(m.contains("(5003 bytes)"), "{m}");
+        }
+        assert_eq!(
+            crate::ptz::visca::hex(&[0x90; 40]).len(),
+            32 * 3 - 1 + " … (40 bytes)".len()
+        );
+    }
 
     /// The fuzzer's find (fuzz/fuzz_targets/camera_replies.rs): 8 bytes of data whose 5th
     /// byte is inside a character; the fields were cut there and the worker panicked.

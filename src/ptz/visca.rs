@@ -175,11 +175,20 @@ pub fn parse_reply(m: &[u8]) -> Result<Reply, PtzError> {
     }
 }
 
+/// Bytes as an error message shows them: hex, at most the first 32 (a VISCA message is at most
+/// 16 bytes; whatever else arrived is counted, not printed).
 pub fn hex(b: &[u8]) -> String {
-    b.iter()
+    let shown = b
+        .iter()
+        .take(32)
         .map(|x| format!("{x:02X}"))
         .collect::<Vec<_>>()
-        .join(" ")
+        .join(" ");
+    if b.len() > 32 {
+        format!("{shown} … ({} bytes)", b.len())
+    } else {
+        shown
+    }
 }
 
 /// The VISCA-over-IP header and payload.
