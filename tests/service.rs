@@ -46,10 +46,24 @@ fn sim_config(dir: &Path, extra: &str) -> PathBuf {
 
 /// [`sim_config`] with more `[service]` keys.
 fn sim_config_service(dir: &Path, extra: &str, service: &str) -> PathBuf {
+    write_config(
+        dir,
+        &format!("kind = \"sim\"\nscenario = \"s-path\"\nfps = 12.5\n{extra}"),
+        true,
+        &format!("stall_timeout_s = 1.0\n{service}"),
+    )
+}
+
+/// `dir/ptzloc.toml`: `[source]` with `source` (and any tables after it), the log in `dir/log`
+/// (or none), `[service]` with its state in `dir` and the `service` keys.
+fn write_config(dir: &Path, source: &str, log: bool, service: &str) -> PathBuf {
+    let log = if log {
+        format!("dir = \"{}\"", dir.join("log").display())
+    } else {
+        "enabled = false".to_string()
+    };
     let cfg = format!(
-        "[source]\nkind = \"sim\"\nscenario = \"s-path\"\nfps = 12.5\n{extra}\n\
-         [output.log]\ndir = \"{}\"\n[service]\nstall_timeout_s = 1.0\nstate_dir = \"{}\"\n{service}\n",
-        dir.join("log").display(),
+        "[source]\n{source}\n[output.log]\n{log}\n[service]\nstate_dir = \"{}\"\n{service}\n",
         dir.display()
     );
     let p = dir.join("ptzloc.toml");
@@ -535,17 +549,12 @@ fn a_recording_replays_through_the_service() {
     assert!(n_frames > 10, "{n_frames} frames recorded");
     // Replay the folder: same frames, recorded poses, no camera.
     let dir2 = tmp("replay");
-    let cfg2 = dir2.join("ptzloc.toml");
-    std::fs::write(
-        &cfg2,
-        format!(
-            "[source]\nkind = \"files\"\npath = \"{}\"\n[output.log]\ndir = \"{}\"\n[service]\nstate_dir = \"{}\"\n",
-            rec.display(),
-            dir2.join("log").display(),
-            dir2.display()
-        ),
-    )
-    .unwrap();
+    let cfg2 = write_config(
+        &dir2,
+        &format!("kind = \"files\"\npath = \"{}\"", rec.display()),
+        true,
+        "",
+    );
     let err = replay_to_the_end(&cfg2);
     assert!(err.contains("no more frames"), "{err}");
     let replayed = log_lines(&dir2);
@@ -655,16 +664,7 @@ fn a_recording_replays_through_the_service() {
         let p = e.unwrap().path();
         std::fs::copy(&p, plain.join(p.file_name().unwrap())).unwrap();
     }
-    let cfg4 = plain.join("ptzloc.toml");
-    std::fs::write(
-        &cfg4,
-        format!(
-            "[source]\nkind = \"files\"\npath = \".\"\n[output.log]\nenabled = false\n\
-             [service]\nstate_dir = \"{}\"\n",
-            plain.display()
-        ),
-    )
-    .unwrap();
+    let cfg4 = write_config(&plain, "kind = \"files\"\npath = \".\"", false, "");
     let err = replay_to_the_end(&cfg4);
     assert!(err.contains("taken as at rest"), "{err}");
     assert_eq!(count_before(&summary_line(&err), "frames,"), 8, "{err}");
@@ -1031,16 +1031,15 @@ fn cheap_frames_config(dir: &Path, n: usize, fps: f64, service: &str, extra: &st
         }
         img.save(frames.join(format!("frame-{i:03}.png"))).unwrap();
     }
-    let cfg = format!(
-        "[source]\nkind = \"files\"\npath = \"{}\"\nfps = {fps}\nrepeat = true\n{extra}\n\
-         [output.log]\ndir = \"{}\"\n[service]\nstate_dir = \"{}\"\n{service}\n",
-        frames.display(),
-        dir.join("log").display(),
-        dir.display()
-    );
-    let p = dir.join("ptzloc.toml");
-    std::fs::write(&p, cfg).unwrap();
-    p
+    write_config(
+        dir,
+        &format!(
+            "kind = \"files\"\npath = \"{}\"\nfps = {fps}\nrepeat = true\n{extra}",
+            frames.display()
+        ),
+        true,
+        service,
+    )
 }
 
 /// Item 8 on the whole service: the shortest stall timeout allowed (0.2 s) at 3 fps. No STALLED

@@ -251,7 +251,8 @@ fn convert_rect(
 }
 
 /// Converts one frame. `stride` is the driver's bytes per line (0 = the format's minimum);
-/// `data` is exactly the used part of the buffer (`bytesused`).
+/// `data` is exactly the used part of the buffer (`bytesused`). The same checks and conversion
+/// as [`Pixels::capture`] followed by [`Pixels::into_rgb`].
 pub fn to_rgb(
     fmt: PixelFormat,
     width: u32,
@@ -260,20 +261,7 @@ pub fn to_rgb(
     matrix: YuvMatrix,
     data: &[u8],
 ) -> Result<RgbImage, CaptureError> {
-    let stride = validate(fmt, width, height, stride, data.len())?;
-    if fmt == PixelFormat::Mjpeg {
-        return decode_mjpeg(width, height, data);
-    }
-    let (w, h) = (width as usize, height as usize);
-    Ok(convert_rect(
-        fmt,
-        stride,
-        h,
-        &matrix.coeffs(),
-        data,
-        (0, 0, w, h),
-        (1, 1),
-    ))
+    Pixels::capture(fmt, width, height, stride, matrix, data).map(Pixels::into_rgb)
 }
 
 fn decode_mjpeg(width: u32, height: u32, data: &[u8]) -> Result<RgbImage, CaptureError> {

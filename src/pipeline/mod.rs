@@ -314,19 +314,24 @@ impl Pipeline {
         // the object without growing its blob). A candidate that grew since its last rejection (more LED pixels
         // or a larger extent: the ring may have appeared in it) counts as fresh.
         let rejections = |p: &proposals::Proposal| -> u32 {
-            let near = || {
-                self.rejected.iter().filter(|(q, _)| {
+            // The latest rejection near `p` and how many there were, in one pass.
+            let (latest, near) = self
+                .rejected
+                .iter()
+                .filter(|(q, _)| {
                     (p.u - q.u).hypot(p.v - q.v) <= q.radius_px.max(p.radius_px).max(32.0)
                 })
-            };
-            let Some((last, _)) = near().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+                .fold((None::<&(proposals::Proposal, f64)>, 0u32), |(l, n), r| {
+                    (Some(l.filter(|l| l.1 > r.1).unwrap_or(r)), n + 1)
+                });
+            let Some((last, _)) = latest else {
                 return 0;
             };
             if p.score as f64 > 1.1 * last.score as f64 || p.radius_px > 1.1 * last.radius_px + 4.0
             {
                 return 0;
             }
-            near().count().min(3) as u32
+            near.min(3)
         };
         props.sort_by_key(|p| std::cmp::Reverse(p.score >> (2 * rejections(p))));
         let window_turn = usize::from(self.search_frames.is_multiple_of(2)).min(budget);
