@@ -10,6 +10,13 @@ writes, next to each other (stem = the checkpoint's):
   ``value_info`` stripped;
 - ``NAME.export.json`` the tensor contract and the verification figures.
 
+``--from-onnx FILE --out OUT`` works from an fp32 ONNX file alone (no checkpoint):
+``OUT`` ending in ``.fp16.onnx`` gets the fp16 form, anything else the int8 QDQ form.
+The fp16 form keeps the same float32 input and output: a Cast to half after the
+input, the backbone's weights, biases and clip bounds in half, and a Cast back to
+float before the final Gemm, which stays float32 with everything after it (as in
+the int8 form, and for the same reason: the angle and the logit need float's range).
+
 Tensor contract: input "input" float32 [1, 3, S, S] NCHW, RGB in [0, 1] made as
 in dataset.INPUT_SPEC; output "output" float32 [1, 6] = [presence_logit, u/W,
 v/H, a/W, b/W, phi/(pi/2)] as in model.py. The shape is fixed (no dynamic axes)
@@ -40,6 +47,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 import onnxruntime as ort
+from onnx import numpy_helper
 import torch
 from onnxruntime.quantization import (
     CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static,
@@ -141,6 +149,75 @@ def quantise(fp32: Path, out: Path, calib: np.ndarray, fmt: str) -> None:
     onnx.save(q, str(out))
 
 
+def to_fp16(fp32: Path, out: Path) -> None:
+    """The backbone in half precision, the head and the graph's interface in float32."""
+    model = onnx.load(str(fp32))
+    g = model.graph
+    for i, n in enumerate(g.node):
+        if not n.name:
+            n.name = f"node_{i}_{n.op_type}"
+    head = set(head_and_after(model))
+    # Constants the head alone reads (its slice bounds, gather indexes, the angle's offsets)
+    # belong to the head.
+    read_by_rest = {i for n in g.node if n.name not in head for i in n.input}
+    for n in g.node:
+        if n.op_type == "Constant" and not set(n.output) & read_by_rest:
+            head.add(n.name)
+    head_inputs = {i for n in g.node if n.name in head for i in n.input}
+    backbone = [n for n in g.node if n.name not in head]
+    # Tensors the backbone reads that are constants: to half (shape tensors of Slice etc. are
+    # integers and stay as they are; only float32 values change).
+    inits = {t.name: t for t in g.initializer}
+    f16_consts = {i for n in backbone for i in n.input if i in inits}
+    for name in f16_consts:
+        t = inits[name]
+        if t.data_type == onnx.TensorProto.FLOAT:
+            t.CopyFrom(numpy_helper.from_array(numpy_helper.to_array(t).astype(np.float16), name))
+    for n in backbone:
+        if n.op_type == "Constant":
+            v = n.attribute[0].t
+            if v.data_type == onnx.TensorProto.FLOAT:
+                n.attribute[0].t.CopyFrom(numpy_helper.from_array(
+                    numpy_helper.to_array(v).astype(np.float16), v.name))
+    # The float32 input feeds a Cast to half; the backbone's outputs that the head reads are cast
+    # back to float.
+    inp = g.input[0].name
+    half_in = inp + "_fp16"
+    for n in backbone:
+        n.input[:] = [half_in if i == inp else i for i in n.input]
+    casts_back = []
+    produced = {o for n in backbone for o in n.output}
+    for t in sorted(head_inputs & produced):
+        back = t + "_fp32"
+        casts_back.append(onnx.helper.make_node("Cast", [t], [back], to=onnx.TensorProto.FLOAT,
+                                                name=f"cast_{t}_to_fp32"))
+        for n in g.node:
+            if n.name in head:
+                n.input[:] = [back if i == t else i for i in n.input]
+    cast_in = onnx.helper.make_node("Cast", [inp], [half_in], to=onnx.TensorProto.FLOAT16,
+                                    name="cast_input_to_fp16")
+    nodes = [cast_in] + backbone + casts_back + [n for n in g.node if n.name in head]
+    del g.node[:]
+    g.node.extend(nodes)
+    del g.value_info[:]
+    onnx.checker.check_model(model)
+    onnx.save(model, str(out))
+
+
+def fp16_onnx(fp32: Path, calib_dir: Path, out: Path, calib_count: int = 200) -> dict:
+    """fp16 from an fp32 ONNX file: reports fp16 vs fp32 onnxruntime."""
+    size = onnx.load(str(fp32)).graph.input[0].type.tensor_type.shape.dim[2].dim_value
+    data = load_synth(calib_dir, size, limit=calib_count)
+    x = to_input(data.images).numpy()
+    ref = run_onnx(session(fp32), x)
+    to_fp16(fp32, out)
+    got = run_onnx(session(out), x)
+    if got.shape != ref.shape or not np.isfinite(got).all():
+        raise ExportError(f"{out}: output shape {got.shape} or non-finite values")
+    return {"file": str(out), "input_size": size, "images": len(x), "vs_fp32": compare(ref, got),
+            "bytes": out.stat().st_size}
+
+
 def compare(ref: np.ndarray, got: np.ndarray) -> dict:
     diff = np.abs(ref - got)
     # phi/(pi/2) is pi-periodic in phi, i.e. 2-periodic here: +1 and -1 are the same angle.
@@ -222,7 +299,8 @@ def quantise_onnx(fp32: Path, calib_dir: Path, out: Path, calib_count: int = 200
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--from-onnx", type=Path, default=None,
-                   help="only quantise this fp32 ONNX file to int8 QDQ (written to --out FILE)")
+                   help="only convert this fp32 ONNX file: to fp16 when --out ends in .fp16.onnx, "
+                        "else to int8 QDQ (written to --out FILE)")
     p.add_argument("--ckpt", type=Path, help="checkpoint written by train.py")
     p.add_argument("--calib", required=True, type=Path, help="synth folder for calibration and checks")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: beside the checkpoint)")
@@ -232,7 +310,10 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     if a.from_onnx is not None:
         if a.out is None:
-            p.error("--from-onnx needs --out FILE.int8.onnx")
+            p.error("--from-onnx needs --out FILE.int8.onnx or FILE.fp16.onnx")
+        if a.out.name.endswith(".fp16.onnx"):
+            print(json.dumps(fp16_onnx(a.from_onnx, a.calib, a.out, a.calib_count), indent=1))
+            return 0
         print(json.dumps(quantise_onnx(a.from_onnx, a.calib, a.out, a.calib_count), indent=1))
         return 0
     if a.ckpt is None:

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import onnx
 import onnxruntime as ort
 import pytest
 import torch
@@ -89,3 +90,17 @@ def test_train_command_then_export_runs_in_onnxruntime(tmp_path):
         # Contract ranges: sigmoids in [0, 1], phi/(pi/2) in [-1, 1].
         assert (0.0 <= y[0, 1:5]).all() and (y[0, 1:5] <= 1.0).all(), y
         assert -1.0 <= y[0, 5] <= 1.0, y
+
+    # The fp16 form of the same file: float32 in and out, the backbone in half. Half keeps ~3
+    # significant digits, so the normalised outputs agree with fp32 within 0.01 (4.5 px of a
+    # 448-px ROI) and the logit within 0.05 (the shipped model: 0.0087 at most on 200 images).
+    fp16 = tmp_path / "ellipse_cnn.fp16.onnx"
+    rep = export.fp16_onnx(tmp_path / "ellipse_cnn.onnx", data_dir, fp16, calib_count=16)
+    half = [t for t in onnx.load(str(fp16)).graph.initializer
+            if t.data_type == onnx.TensorProto.FLOAT16]
+    assert len(half) > 0, "no half-precision weights"
+    assert rep["vs_fp32"]["per_column_max"]["u/W"] < 0.01, rep["vs_fp32"]
+    assert max(rep["vs_fp32"]["per_column_max"][c] for c in ("v/H", "a/W", "b/W")) < 0.01, rep
+    assert rep["vs_fp32"]["per_column_max"]["presence_logit"] < 0.05, rep["vs_fp32"]
+    sess = ort.InferenceSession(str(fp16), providers=["CPUExecutionProvider"])
+    assert sess.get_inputs()[0].type == "tensor(float)" and sess.get_outputs()[0].type == "tensor(float)"
