@@ -205,6 +205,63 @@ fn visca_udp_and_tcp_move_query_and_zoom() {
     }
 }
 
+/// The camera set-up (focus, iris, white balance) in each protocol's real bytes: a head fresh
+/// from the box (everything automatic) ends as asked, and every step is acknowledged.
+#[test]
+fn the_camera_set_up_reaches_the_head_over_every_protocol() {
+    use ptzloc::ptz::setup::{CameraSetup, LensState, WhiteBalance};
+    let setup = CameraSetup {
+        iris: Some(0.4),
+        white_balance: Some(WhiteBalance::Indoor),
+        ..CameraSetup::default()
+    };
+    for proto in [
+        EmulatedProtocol::Panasonic,
+        EmulatedProtocol::ViscaUdp,
+        EmulatedProtocol::ViscaTcp,
+    ] {
+        let clock = ManualClock::new(0.0);
+        let params = VirtualPtzParams {
+            initial_lens: LensState::factory(),
+            ..VirtualPtzParams::default()
+        };
+        let head = VirtualPtz::new(params, Arc::new(clock.clone()));
+        let cfg = EmulatorConfig::new(proto, "127.0.0.1:0".parse().unwrap(), 8);
+        let emu = Emulator::start(cfg, head).unwrap();
+        let c: Arc<dyn Clock> = Arc::new(clock.clone());
+        let mut cam: Box<dyn PtzCamera> = match proto {
+            EmulatedProtocol::Panasonic => Box::new(panasonic(&emu, &clock, 2.0)),
+            EmulatedProtocol::ViscaUdp => {
+                Box::new(ViscaCamera::udp(visca_params(1.0), emu.local_addr(), c).unwrap())
+            }
+            _ => Box::new(ViscaCamera::tcp(visca_params(1.0), emu.local_addr(), c).unwrap()),
+        };
+        assert!(
+            emu.head().lens().exposure_gain() > 2.0,
+            "automatic at start"
+        );
+        for step in setup.steps() {
+            cam.setup(&step, &setup)
+                .unwrap_or_else(|e| panic!("{proto:?} {step:?}: {e}"));
+            tick(&clock, 0.2);
+        }
+        let lens = emu.head().lens();
+        assert_eq!(emu.head().setup_received(), 5, "{proto:?}");
+        assert!(lens.focus_manual && lens.iris_manual, "{proto:?}: {lens:?}");
+        // Within each protocol's resolution: Panasonic 1/2730, VISCA's iris 1/12 of the range.
+        assert!(
+            (lens.focus.unwrap() - 1.0).abs() < 1e-3,
+            "{proto:?}: {lens:?}"
+        );
+        assert!(
+            (lens.iris.unwrap() - 0.4).abs() <= 1.0 / 24.0,
+            "{proto:?}: {lens:?}"
+        );
+        assert_eq!(lens.white_balance, Some(WhiteBalance::Indoor), "{proto:?}");
+        assert!(lens.exposure_gain() > 1.0 && lens.exposure_gain() < 3.0);
+    }
+}
+
 #[test]
 fn visca_absolute_moves_hold_sockets_until_they_arrive() {
     let (emu, clock) = emulator(EmulatedProtocol::ViscaTcp);

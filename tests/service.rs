@@ -412,7 +412,7 @@ fn fault_runs_survive_say_so_and_lose_no_log_line() {
 #[test]
 fn bad_configurations_exit_78_naming_the_key() {
     let dir = tmp("badcfg");
-    let cases: [(&str, &str, &[&str]); 4] = [
+    let cases: [(&str, &str, &[&str]); 5] = [
         (
             "unknown",
             "[controller]\nzoom_rule = 3\n",
@@ -435,6 +435,15 @@ fn bad_configurations_exit_78_naming_the_key() {
                 "v4l2.toml:2:1",
                 "[source] kind = camera",
                 "sim, files or v4l2",
+            ],
+        ),
+        (
+            "setup",
+            "[source]\nkind = \"sim\"\n[camera.setup]\niris = 1.5\n",
+            &[
+                "setup.toml:",
+                "[camera.setup] iris = 1.5",
+                "0 (closed) to 1 (open)",
             ],
         ),
     ];

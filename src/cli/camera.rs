@@ -69,6 +69,24 @@ pub(crate) enum PtzAction {
     },
     /// Stop pan/tilt motion.
     Stop,
+    /// Send the camera set-up by hand (focus manual at the far end, iris low, white balance
+    /// fixed: what `run` sends before its first steering command), one transaction a step,
+    /// printing each and what the camera answered.
+    Setup {
+        /// Take `[camera.setup]` from this configuration file (default: the documented default:
+        /// focus "far", iris 0.25, white balance "outdoor").
+        #[arg(long, value_name = "FILE")]
+        config: Option<std::path::PathBuf>,
+        /// "far", "off" or a manual position from 0 (near) to 1 (far).
+        #[arg(long)]
+        focus: Option<String>,
+        /// "off" or a manual opening from 0 (closed) to 1 (open).
+        #[arg(long)]
+        iris: Option<String>,
+        /// "outdoor" (5600 K), "indoor" (3200 K) or "off".
+        #[arg(long)]
+        white_balance: Option<String>,
+    },
 }
 
 #[derive(clap::Args)]
@@ -197,6 +215,15 @@ pub(crate) fn ptz_tool(a: PtzArgs) -> ExitCode {
         PtzAction::Stop => cam
             .command(ptzloc::ptz::PtzCommand::Stop)
             .map_err(|e| e.to_string()),
+        PtzAction::Setup {
+            config,
+            focus,
+            iris,
+            white_balance,
+        } => match setup_of(config.as_deref(), &focus, &iris, &white_balance) {
+            Ok(s) => send_setup(cam.as_mut(), &s),
+            Err((code, e)) => return fail(code, e),
+        },
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -205,6 +232,71 @@ pub(crate) fn ptz_tool(a: PtzArgs) -> ExitCode {
 }
 
 type Camera = dyn ptzloc::ptz::PtzCamera;
+
+/// The set-up `ptz setup` sends: the configuration's (or the default), the options over it, each
+/// checked as the configuration file's key is (exit 78 naming it).
+fn setup_of(
+    config: Option<&std::path::Path>,
+    focus: &Option<String>,
+    iris: &Option<String>,
+    white_balance: &Option<String>,
+) -> Result<ptzloc::ptz::setup::CameraSetup, (u8, String)> {
+    use super::EXIT_CONFIG;
+    let mut s = match config {
+        Some(p) => {
+            ptzloc::config::load(p)
+                .map_err(|e| (EXIT_CONFIG, e.to_string()))?
+                .camera
+                .setup
+        }
+        None => ptzloc::ptz::setup::CameraSetup::default(),
+    };
+    // A number stays a number, anything else is a word (quoted for TOML).
+    let value = |v: &str| match v.parse::<f64>() {
+        Ok(_) => v.to_string(),
+        Err(_) => format!("{v:?}"),
+    };
+    for (key, v) in [
+        ("focus", focus),
+        ("iris", iris),
+        ("white_balance", white_balance),
+    ] {
+        let Some(v) = v else { continue };
+        let text = format!("[camera.setup]\n{key} = {}\n", value(v));
+        let one = ptzloc::config::parse(&text, std::path::Path::new(&format!("--{key}")))
+            .map_err(|e| (EXIT_CONFIG, e.to_string()))?
+            .camera
+            .setup;
+        match key {
+            "focus" => s.focus = one.focus,
+            "iris" => s.iris = one.iris,
+            _ => s.white_balance = one.white_balance,
+        }
+    }
+    Ok(s)
+}
+
+fn send_setup(cam: &mut Camera, s: &ptzloc::ptz::setup::CameraSetup) -> Result<(), String> {
+    let steps = s.steps();
+    if steps.is_empty() {
+        println!("nothing to send: focus, iris and white balance are all \"off\"");
+        return Ok(());
+    }
+    let mut failed = 0;
+    for (k, step) in steps.iter().enumerate() {
+        match cam.setup(step, s) {
+            Ok(()) => println!("{}/{}: {step:?}: ok", k + 1, steps.len()),
+            Err(e) => {
+                failed += 1;
+                println!("{}/{}: {step:?}: {e}", k + 1, steps.len());
+            }
+        }
+    }
+    match failed {
+        0 => Ok(()),
+        n => Err(format!("{n} of {} set-up steps failed", steps.len())),
+    }
+}
 
 fn query(cam: &mut Camera, json: bool) -> Result<(), String> {
     // Panasonic reads pan/tilt and zoom in separate transactions: ask until both came.

@@ -137,6 +137,8 @@ pub struct CameraConfig {
     pub latency_s: f64,
     pub accel_deg_s2: f64,
     pub zoom_time_per_state_s: f64,
+    /// Focus, iris and white balance sent before the first steering command (`[camera.setup]`).
+    pub setup: crate::ptz::setup::CameraSetup,
 }
 
 impl CameraConfig {

@@ -131,6 +131,31 @@ fn camera(c: &CameraConfig) -> RawCamera {
         latency_s: Some(c.latency_s),
         accel_deg_s2: Some(c.accel_deg_s2),
         zoom_time_per_state_s: Some(c.zoom_time_per_state_s),
+        setup: Some(setup(&c.setup)),
+    }
+}
+
+fn setup(s: &crate::ptz::setup::CameraSetup) -> super::raw::RawSetup {
+    use crate::ptz::setup::WhiteBalance;
+    let pos = |v: Option<f64>| {
+        Some(match v {
+            Some(x) => toml::Value::Float(x),
+            None => toml::Value::String("off".into()),
+        })
+    };
+    super::raw::RawSetup {
+        focus: pos(s.focus),
+        iris: pos(s.iris),
+        white_balance: Some(
+            match s.white_balance {
+                Some(WhiteBalance::Indoor) => "indoor",
+                Some(WhiteBalance::Outdoor) => "outdoor",
+                None => "off",
+            }
+            .into(),
+        ),
+        visca_focus_near: Some(s.visca_focus_near as i64),
+        visca_focus_far: Some(s.visca_focus_far as i64),
     }
 }
 

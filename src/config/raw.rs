@@ -100,6 +100,103 @@ pub struct RawCamera {
     pub accel_deg_s2: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub zoom_time_per_state_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub setup: Option<RawSetup>,
+}
+
+/// `[camera.setup]`: focus and iris take a word or a number, so they are read as TOML values.
+#[derive(Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSetup {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub focus: Option<toml::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iris: Option<toml::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub white_balance: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub visca_focus_near: Option<i64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub visca_focus_far: Option<i64>,
+}
+
+impl RawSetup {
+    fn validate(self) -> Result<crate::ptz::setup::CameraSetup, Invalid> {
+        use crate::ptz::setup::{CameraSetup, WhiteBalance};
+        const SEC: &str = "camera.setup";
+        let d = CameraSetup::default();
+        // A position 0–1, or one of `words` (each with the value it stands for).
+        let position = |key: &str,
+                        v: Option<toml::Value>,
+                        default: Option<f64>,
+                        words: &[(&str, Option<f64>)],
+                        allowed: &str|
+         -> Result<Option<f64>, Invalid> {
+            let bad = |v: &dyn std::fmt::Display| Invalid::new(SEC, key, v, allowed);
+            match v {
+                None => Ok(default),
+                Some(toml::Value::String(w)) => words
+                    .iter()
+                    .find(|(name, _)| *name == w)
+                    .map(|(_, x)| *x)
+                    .ok_or_else(|| bad(&format!("{w:?}"))),
+                Some(toml::Value::Float(x)) if (0.0..=1.0).contains(&x) => Ok(Some(x)),
+                Some(toml::Value::Integer(i)) if (0..=1).contains(&i) => Ok(Some(i as f64)),
+                Some(other) => Err(bad(&other)),
+            }
+        };
+        let focus = position(
+            "focus",
+            self.focus,
+            d.focus,
+            &[("far", Some(1.0)), ("off", None)],
+            "\"far\" (manual, at the far end), \"off\" (left to the camera) or a manual position from 0 (near) to 1 (far)",
+        )?;
+        let iris = position(
+            "iris",
+            self.iris,
+            d.iris,
+            &[("off", None)],
+            "\"off\" (left to the camera's automatic exposure) or a manual opening from 0 (closed) to 1 (open)",
+        )?;
+        let white_balance = match self.white_balance.as_deref() {
+            None => d.white_balance,
+            Some("indoor") => Some(WhiteBalance::Indoor),
+            Some("outdoor") => Some(WhiteBalance::Outdoor),
+            Some("off") => None,
+            Some(w) => {
+                return Err(Invalid::new(
+                    SEC,
+                    "white_balance",
+                    format!("{w:?}"),
+                    "\"indoor\" (3200 K), \"outdoor\" (5600 K) or \"off\" (left to the camera)",
+                ))
+            }
+        };
+        let counts = |key: &str, v: Option<i64>, default: u16| -> Result<u16, Invalid> {
+            match v {
+                None => Ok(default),
+                Some(c) if (0..=0xFFFF).contains(&c) => Ok(c as u16),
+                Some(c) => Err(Invalid::new(
+                    SEC,
+                    key,
+                    c,
+                    "a VISCA focus position, 0 to 65535",
+                )),
+            }
+        };
+        Ok(CameraSetup {
+            focus,
+            iris,
+            white_balance,
+            visca_focus_near: counts(
+                "visca_focus_near",
+                self.visca_focus_near,
+                d.visca_focus_near,
+            )?,
+            visca_focus_far: counts("visca_focus_far", self.visca_focus_far, d.visca_focus_far)?,
+        })
+    }
 }
 
 #[derive(Debug, Default, Deserialize, Serialize)]
@@ -568,6 +665,7 @@ impl RawCamera {
                 |v| v > 0.0 && v <= 30.0,
                 "above 0 and at most 30 s",
             )?,
+            setup: c.setup.unwrap_or_default().validate()?,
         };
         Ok(camera)
     }

@@ -243,3 +243,51 @@ fn shipped_sample_configs_parse() {
     }
     assert!(n >= 2, "sample configurations under {}: {n}", dir.display());
 }
+
+#[test]
+fn the_camera_set_up_takes_words_and_positions_and_names_a_bad_one() {
+    use crate::ptz::setup::{CameraSetup, WhiteBalance};
+    let c = parse("", Path::new("x.toml")).unwrap();
+    assert_eq!(c.camera.setup, CameraSetup::default());
+    let c = parse(
+        "[camera.setup]\nfocus = 0.5\niris = \"off\"\nwhite_balance = \"indoor\"\n",
+        Path::new("x.toml"),
+    )
+    .unwrap();
+    assert_eq!(c.camera.setup.focus, Some(0.5));
+    assert_eq!(c.camera.setup.iris, None);
+    assert_eq!(c.camera.setup.white_balance, Some(WhiteBalance::Indoor));
+    let c = parse("[camera.setup]\nfocus = \"off\"\n", Path::new("x.toml")).unwrap();
+    assert_eq!(
+        c.camera.setup.steps().len(),
+        3,
+        "iris and white balance only"
+    );
+    for (text, key) in [
+        ("[camera.setup]\niris = 2\n", "iris"),
+        ("[camera.setup]\niris = -0.1\n", "iris"),
+        ("[camera.setup]\nfocus = \"near\"\n", "focus"),
+        ("[camera.setup]\nfocus = true\n", "focus"),
+        (
+            "[camera.setup]\nwhite_balance = \"daylight\"\n",
+            "white_balance",
+        ),
+        (
+            "[camera.setup]\nvisca_focus_far = 70000\n",
+            "visca_focus_far",
+        ),
+    ] {
+        let e = parse(text, Path::new("x.toml")).unwrap_err();
+        match &e {
+            ConfigError::Invalid { detail, .. } => {
+                assert_eq!(
+                    (detail.section.as_str(), detail.key.as_str()),
+                    ("camera.setup", key)
+                )
+            }
+            other => panic!("{text}: {other}"),
+        }
+    }
+    let e = parse("[camera.setup]\nexposure = 1\n", Path::new("x.toml")).unwrap_err();
+    assert!(e.to_string().contains("exposure"), "{e}");
+}

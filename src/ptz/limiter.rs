@@ -152,6 +152,14 @@ impl<C: PtzCamera> PtzCamera for Limited<C> {
     fn motion_of(&self, cmd: &PtzCommand) -> Motion {
         self.inner.motion_of(&self.limit(*cmd, self.clock.now()))
     }
+
+    fn setup(
+        &mut self,
+        step: &super::setup::SetupStep,
+        s: &super::setup::CameraSetup,
+    ) -> Result<(), PtzError> {
+        self.inner.setup(step, s)
+    }
 }
 
 #[cfg(test)]

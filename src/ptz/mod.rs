@@ -7,6 +7,7 @@ pub mod emulator;
 pub mod limiter;
 pub mod panasonic;
 pub mod scale;
+pub mod setup;
 pub mod url;
 pub mod virtual_ptz;
 pub mod visca;
@@ -189,6 +190,14 @@ pub trait PtzCamera: Send {
     fn motion_of(&self, cmd: &PtzCommand) -> Motion {
         Motion::of(cmd)
     }
+    /// One camera set-up transaction (focus, iris, white balance: [`setup`]). `s` carries the
+    /// protocol details a step needs (VISCA's focus range).
+    fn setup(&mut self, step: &setup::SetupStep, _s: &setup::CameraSetup) -> Result<(), PtzError> {
+        Err(PtzError::Rejected(format!(
+            "{step:?}: camera set-up is not supported by the {} protocol",
+            self.protocol()
+        )))
+    }
 }
 
 impl PtzCamera for Box<dyn PtzCamera> {
@@ -212,6 +221,9 @@ impl PtzCamera for Box<dyn PtzCamera> {
     }
     fn range_rad(&self) -> Option<((f64, f64), (f64, f64))> {
         (**self).range_rad()
+    }
+    fn setup(&mut self, step: &setup::SetupStep, s: &setup::CameraSetup) -> Result<(), PtzError> {
+        (**self).setup(step, s)
     }
 }
 

@@ -7,9 +7,11 @@
 //! zoom speed (01 wide max, 50 stop, 99 tele max). Replies echo the command in lower case first
 //! letter (`pTS5050`, `aPC80008000`, `axz555`, `gz555`, `zS50`); errors are `eR1:CMD`
 //! (unsupported), `eR2:CMD` (busy: retry), `eR3:CMD` (out of range). The camera wants at least
-//! 130 ms between transactions.
+//! 130 ms between transactions. The camera set-up ([`super::setup`]) also uses `aw_cam`
+//! (`GET /cgi-bin/aw_cam?cmd=OAF:0&res=1`), whose replies repeat the command.
 
 use super::scale::ProtocolScale;
+use super::setup::{CameraSetup, PanasonicCgi, SetupStep};
 use super::{Motion, PtzCamera, PtzCommand, PtzError, PtzReport};
 use crate::clock::Clock;
 use std::sync::Arc;
@@ -258,14 +260,20 @@ impl PanasonicCamera {
         })
     }
 
-    /// One HTTP transaction: paced, with busy retries. Returns the successful reply text.
+    /// One HTTP transaction on `aw_ptz`: paced, with busy retries. Returns the successful reply
+    /// text.
     pub fn transact(&mut self, command: &str) -> Result<String, PtzError> {
+        self.transact_on(PanasonicCgi::Ptz, command)
+    }
+
+    /// [`transact`](Self::transact) on the CGI `cgi` (`aw_cam` takes the camera settings).
+    pub fn transact_on(&mut self, cgi: PanasonicCgi, command: &str) -> Result<String, PtzError> {
         let mut tries = 0;
         loop {
             if let Some(t) = self.last_tx {
                 self.clock.sleep_until(t + self.p.min_interval_s);
             }
-            let body = self.http_get(command);
+            let body = self.http_get(cgi, command);
             self.last_tx = Some(self.clock.now());
             match parse_reply(&body?)? {
                 Reply::Ok(s) => return Ok(s),
@@ -281,11 +289,15 @@ impl PanasonicCamera {
         }
     }
 
-    fn http_get(&self, command: &str) -> Result<String, PtzError> {
+    fn http_get(&self, cgi: PanasonicCgi, command: &str) -> Result<String, PtzError> {
         const MAX_REPLY_BYTES: u64 = 64 << 10;
         let url = format!(
-            "http://{}/cgi-bin/aw_ptz?cmd={}&res=1",
+            "http://{}/cgi-bin/{}?cmd={}&res=1",
             self.p.address,
+            match cgi {
+                PanasonicCgi::Ptz => "aw_ptz",
+                PanasonicCgi::Cam => "aw_cam",
+            },
             url_encode(command)
         );
         let mut req = self.agent.get(&url);
@@ -426,6 +438,18 @@ impl PtzCamera for PanasonicCamera {
             self.p.scale.pan.limits_rad(),
             self.p.scale.tilt.limits_rad(),
         ))
+    }
+
+    fn setup(&mut self, step: &SetupStep, _s: &CameraSetup) -> Result<(), PtzError> {
+        let (cgi, text, want) = super::setup::panasonic(step);
+        let reply = self.transact_on(cgi, &text)?;
+        if reply != want {
+            return Err(PtzError::Garbled(format!(
+                "{text}: expected {want:?}, got {}",
+                shown(&reply)
+            )));
+        }
+        Ok(())
     }
 }
 

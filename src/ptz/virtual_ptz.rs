@@ -3,6 +3,7 @@
 //! come back with their own delay. Clones are handles on one head: the simulator keeps one to read
 //! the true pose at a frame's exposure, the pipeline drives another through [`PtzCamera`].
 
+use super::setup::{CameraSetup, LensState, SetupStep};
 use super::{PtzCamera, PtzCommand, PtzError, PtzReport, ZoomTable};
 use crate::clock::Clock;
 use std::collections::VecDeque;
@@ -29,6 +30,10 @@ pub struct VirtualPtzParams {
     /// Shortest gap between transactions the head accepts in-process (0: any rate). Set it to
     /// a protocol's pacing (Panasonic AW: 0.13 s) to compare that protocol with the same timing.
     pub min_interval_s: f64,
+    /// Focus, iris and white balance at start: as the default set-up leaves them (a PTZ head
+    /// keeps its settings over a power cycle); [`LensState::factory`] for a camera fresh from
+    /// the box, whose automatic iris opens up and lets the LEDs bloom.
+    pub initial_lens: LensState,
 }
 
 impl Default for VirtualPtzParams {
@@ -46,6 +51,7 @@ impl Default for VirtualPtzParams {
             initial_pan_rad: 0.0,
             initial_tilt_rad: 0.0,
             min_interval_s: 0.0,
+            initial_lens: LensState::set_up(),
         }
     }
 }
@@ -87,6 +93,8 @@ struct Inner {
     faults: PtzFaults,
     queries: u32,
     commands_received: u64,
+    lens: LensState,
+    setup_received: u64,
 }
 
 const STEP_S: f64 = 0.002;
@@ -252,6 +260,7 @@ pub struct VirtualPtz {
 impl VirtualPtz {
     pub fn new(params: VirtualPtzParams, clock: Arc<dyn Clock>) -> Self {
         let t = clock.now();
+        let params_lens = params.initial_lens;
         let mut inner = Inner {
             pan: params.initial_pan_rad,
             tilt: params.initial_tilt_rad,
@@ -268,6 +277,8 @@ impl VirtualPtz {
             faults: PtzFaults::default(),
             queries: 0,
             commands_received: 0,
+            lens: params_lens,
+            setup_received: 0,
         };
         let snap = inner.snapshot();
         inner.history.push_back(snap);
@@ -352,6 +363,27 @@ impl VirtualPtz {
     pub fn commands_received(&self) -> u64 {
         self.lock().commands_received
     }
+
+    /// Focus, iris and white balance now (the renderer exposes by the iris).
+    pub fn lens(&self) -> LensState {
+        self.lock().lens
+    }
+
+    /// Number of set-up transactions that reached the head.
+    pub fn setup_received(&self) -> u64 {
+        self.lock().setup_received
+    }
+
+    /// Applies a set-up step as the camera would (the emulator's and the in-process path).
+    pub fn apply_setup(&self, step: &SetupStep) -> Result<(), PtzError> {
+        let mut g = self.lock();
+        if g.faults.silent {
+            return Err(PtzError::Timeout { timeout_ms: 500 });
+        }
+        g.lens.apply(step);
+        g.setup_received += 1;
+        Ok(())
+    }
 }
 
 impl PtzCamera for VirtualPtz {
@@ -392,6 +424,10 @@ impl PtzCamera for VirtualPtz {
 
     fn min_interval_s(&self) -> f64 {
         self.lock().p.min_interval_s
+    }
+
+    fn setup(&mut self, step: &SetupStep, _s: &CameraSetup) -> Result<(), PtzError> {
+        self.apply_setup(step)
     }
 }
 

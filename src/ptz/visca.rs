@@ -736,6 +736,15 @@ impl PtzCamera for ViscaCamera {
             self.p.scale.tilt.limits_rad(),
         ))
     }
+
+    fn setup(
+        &mut self,
+        step: &super::setup::SetupStep,
+        s: &super::setup::CameraSetup,
+    ) -> Result<(), PtzError> {
+        let msg = super::setup::visca(step, s, self.p.address);
+        self.paced(&msg, false).map(|_| ())
+    }
 }
 
 #[cfg(test)]

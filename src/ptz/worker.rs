@@ -1,3 +1,4 @@
+// Size: one scheduler for the PTZ link (commands, queries, the camera set-up, back-off) and its two drivers, virtual time and a thread; 250 lines of tests.
 //! The PTZ worker between the control loop and the camera (§III-E's ~130 ms control latency is
 //! why it exists): the frame loop hands it commands and asks it for the pose at a frame's exposure
 //! time, and never waits for the network or the serial line.
@@ -14,6 +15,7 @@
 //! The same state machine runs synchronously on the simulator's virtual time ([`PtzWorker`]) and on
 //! its own thread in the appliance ([`ThreadedWorker`]).
 
+use super::setup::{CameraSetup, SetupStep};
 use super::{HeadModel, Motion, PoseHistory, PtzCamera, PtzCommand, PtzError, PtzReport};
 use crate::clock::{Clock, ManualClock};
 use crate::types::PtzPose;
@@ -33,6 +35,9 @@ pub struct WorkerParams {
     /// Follow the commands that went out between position replies (None: extrapolate the
     /// replies alone).
     pub head_model: Option<HeadModel>,
+    /// The camera set-up sent before the first steering command and again after an outage
+    /// (`OUTAGE_FAILURES` failed transactions in a row, then one that succeeds).
+    pub setup: CameraSetup,
 }
 
 impl Default for WorkerParams {
@@ -44,9 +49,14 @@ impl Default for WorkerParams {
             history_s: 3.0,
             max_extrapolation_s: 0.1,
             head_model: Some(HeadModel::default()),
+            setup: CameraSetup::default(),
         }
     }
 }
+
+/// Failed transactions in a row after which the camera counts as having been away: the next
+/// success sends the set-up again (a camera that lost power is back in its automatic modes).
+pub const OUTAGE_FAILURES: u32 = 3;
 
 /// Counters for reports and `STATUS=` lines.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -60,6 +70,11 @@ pub struct WorkerStats {
     pub last_error: Option<String>,
     /// Time of the last transaction that succeeded.
     pub last_ok_s: Option<f64>,
+    /// Set-up transactions the camera took, refused (unsupported there: dropped), and how many
+    /// times the set-up was queued again after an outage.
+    pub setup_sent: u64,
+    pub setup_rejected: u64,
+    pub setup_resent: u64,
 }
 
 /// One transaction.
@@ -67,6 +82,7 @@ pub struct WorkerStats {
 pub enum Job {
     Command(PtzCommand),
     Query,
+    Setup(SetupStep),
 }
 
 /// The scheduling state (no I/O).
@@ -83,6 +99,8 @@ pub struct WorkerState {
     next_poll: f64,
     backoff_until: f64,
     history: PoseHistory,
+    /// Set-up steps still to send (before any steering command).
+    setup_pending: std::collections::VecDeque<SetupStep>,
     pub stats: WorkerStats,
 }
 
@@ -121,8 +139,14 @@ impl WorkerState {
             last_was_motion: false,
             next_poll: f64::NEG_INFINITY,
             backoff_until: f64::NEG_INFINITY,
+            setup_pending: p.setup.steps().into(),
             stats: WorkerStats::default(),
         }
+    }
+
+    /// The set-up steps not sent yet.
+    pub fn setup_pending(&self) -> usize {
+        self.setup_pending.len()
     }
 
     /// The slot a command waits in: zoom commands in one, pan/tilt commands in the other.
@@ -151,7 +175,7 @@ impl WorkerState {
     /// When the next transaction is due.
     pub fn next_due(&self, min_interval_s: f64) -> f64 {
         let e = self.earliest(min_interval_s);
-        if self.has_pending_commands() {
+        if self.has_pending_commands() || !self.setup_pending.is_empty() {
             e
         } else {
             e.max(self.next_poll)
@@ -167,8 +191,14 @@ impl WorkerState {
         if matches!(self.motion, Some(PtzCommand::Stop)) {
             return self.motion.take().map(Job::Command);
         }
-        if query_due && (self.last_was_command || !self.has_pending_commands()) {
+        // Position queries alternate with commands and set-up steps, so poses flow from the start.
+        let waiting = self.has_pending_commands() || !self.setup_pending.is_empty();
+        if query_due && (self.last_was_command || !waiting) {
             return Some(Job::Query);
+        }
+        // The set-up goes before any steering (after a stop: a moving head is stopped first).
+        if let Some(step) = self.setup_pending.pop_front() {
+            return Some(Job::Setup(step));
         }
         // Pan/tilt and zoom take turns: a rate arrives every frame, and on a paced protocol it
         // would otherwise hold the zoom back until the controller's zoom steps had piled up.
@@ -198,7 +228,7 @@ impl WorkerState {
             return;
         };
         self.last_tx = now;
-        self.last_was_command = matches!(job, Job::Command(_));
+        self.last_was_command = !matches!(job, Job::Query);
         if job == Job::Query {
             self.next_poll = if self.next_poll + self.p.poll_interval_s < now {
                 now + self.p.poll_interval_s
@@ -211,6 +241,13 @@ impl WorkerState {
                 match job {
                     Job::Command(_) => self.stats.commands_sent += 1,
                     Job::Query => self.stats.queries += 1,
+                    Job::Setup(_) => self.stats.setup_sent += 1,
+                }
+                let steps = self.p.setup.steps();
+                if self.stats.consecutive_failures >= OUTAGE_FAILURES && !steps.is_empty() {
+                    // Back after an outage: it may have restarted in its automatic modes.
+                    self.setup_pending = steps.into();
+                    self.stats.setup_resent += 1;
                 }
                 if let Some(r) = report {
                     self.history.push(r);
@@ -219,6 +256,13 @@ impl WorkerState {
                 self.stats.last_ok_s = Some(now);
                 self.backoff_until = f64::NEG_INFINITY;
             }
+            Err(e) if matches!(job, Job::Setup(_)) && !e.is_transient() => {
+                // The camera does not have this setting (an unsupported command): not sent again,
+                // and not a sign of an outage.
+                self.stats.errors += 1;
+                self.stats.setup_rejected += 1;
+                self.stats.last_error = Some(e.to_string());
+            }
             Err(e) => {
                 self.stats.errors += 1;
                 self.stats.consecutive_failures += 1;
@@ -226,6 +270,9 @@ impl WorkerState {
                 let n = self.stats.consecutive_failures.min(16) as i32;
                 let backoff = (self.p.backoff_min_s * 2f64.powi(n - 1)).min(self.p.backoff_max_s);
                 self.backoff_until = now + backoff;
+                if let Job::Setup(step) = job {
+                    self.setup_pending.push_front(step);
+                }
                 if let Job::Command(c) = job {
                     let retry = !matches!(c, PtzCommand::PanTiltRate { .. });
                     if retry && e.is_transient() {
@@ -262,8 +309,9 @@ impl WorkerState {
 type Outcome = (Option<Result<Option<PtzReport>, PtzError>>, Option<Motion>);
 
 /// Runs one job against the camera (the I/O part).
-fn execute(camera: &mut dyn PtzCamera, job: Job) -> Outcome {
+fn execute(camera: &mut dyn PtzCamera, job: Job, setup: &CameraSetup) -> Outcome {
     match job {
+        Job::Setup(step) => (Some(camera.setup(&step, setup).map(|_| None)), None),
         Job::Command(c) => {
             if !camera.would_send(&c) {
                 return (None, None);
@@ -308,7 +356,7 @@ impl<C: PtzCamera> PtzWorker<C> {
             let Some(job) = self.state.take_job(due, mi) else {
                 break;
             };
-            let outcome = execute(&mut self.camera, job);
+            let outcome = execute(&mut self.camera, job, &self.state.p.setup);
             self.state.complete(job, outcome, due);
         }
         clock.set(t.max(clock.now()));
@@ -380,7 +428,7 @@ impl ThreadedWorker {
                         }
                     };
                     if let Some(job) = job {
-                        let outcome = execute(camera.as_mut(), job);
+                        let outcome = execute(camera.as_mut(), job, &p.setup);
                         let now = clock.now();
                         sh.state
                             .lock()
@@ -469,9 +517,109 @@ impl ThreadedWorker {
 mod tests {
     use super::*;
 
+    /// Scheduling without the camera set-up (its own tests below).
+    fn no_setup() -> WorkerParams {
+        WorkerParams {
+            setup: CameraSetup::off(),
+            ..WorkerParams::default()
+        }
+    }
+
+    #[test]
+    fn the_set_up_goes_after_a_stop_and_before_any_steering_and_again_after_an_outage() {
+        let mut s = WorkerState::new(WorkerParams::default());
+        let steps = CameraSetup::default().steps();
+        s.submit(PtzCommand::PanTiltRate {
+            pan_rad_s: 0.1,
+            tilt_rad_s: 0.0,
+        });
+        s.submit(PtzCommand::Stop);
+        assert_eq!(s.take_job(0.0, 0.13), Some(Job::Command(PtzCommand::Stop)));
+        s.finish(Job::Command(PtzCommand::Stop), Some(Ok(None)), 0.0);
+        s.submit(PtzCommand::Zoom { state: 1 });
+        let mut t = 0.13;
+        let mut sent = Vec::new();
+        let mut queries = 0;
+        while sent.len() < steps.len() {
+            let job = s.take_job(t, 0.13);
+            match job {
+                Some(Job::Setup(step)) => sent.push(step),
+                Some(Job::Query) => queries += 1,
+                other => panic!("{other:?} before the set-up was done ({} of 5)", sent.len()),
+            }
+            s.finish(job.unwrap(), Some(Ok(None)), t);
+            t += 0.13;
+        }
+        assert_eq!(
+            sent, steps,
+            "all of the set-up, in order, before the rate and the zoom"
+        );
+        assert!(
+            queries >= 4,
+            "position queries go between the steps ({queries})"
+        );
+        assert_eq!(s.stats.setup_sent, steps.len() as u64);
+        // Three timeouts in a row, then an answer: the camera was away, the set-up goes again.
+        for _ in 0..OUTAGE_FAILURES {
+            t += 2.0;
+            let job = s.take_job(t, 0.13).expect("a job is due");
+            s.finish(job, Some(Err(PtzError::Timeout { timeout_ms: 250 })), t);
+        }
+        t += 2.0;
+        let job = s.take_job(t, 0.13).expect("a job is due");
+        s.finish(job, Some(Ok(None)), t);
+        assert_eq!(s.stats.setup_resent, 1);
+        assert_eq!(s.setup_pending(), steps.len());
+        // The first transaction after a query that is not a query is the set-up's first step.
+        let mut next = Job::Query;
+        while next == Job::Query {
+            t += 0.13;
+            next = s.take_job(t, 0.13).expect("a job is due");
+            s.finish(next, Some(Ok(None)), t);
+        }
+        assert_eq!(next, Job::Setup(SetupStep::FocusManual));
+    }
+
+    #[test]
+    fn a_set_up_step_the_camera_lacks_is_dropped_and_a_timed_out_one_is_retried() {
+        let mut s = WorkerState::new(WorkerParams::default());
+        // The next set-up step due at `t` or later (the queries between answered).
+        let next_setup = |s: &mut WorkerState, t: &mut f64| loop {
+            *t += 1.5;
+            match s.take_job(*t, 0.0) {
+                Some(Job::Query) => s.finish(Job::Query, Some(Ok(None)), *t),
+                Some(j) => return j,
+                None => {}
+            }
+        };
+        let mut t = -1.5;
+        let first = next_setup(&mut s, &mut t);
+        assert!(matches!(first, Job::Setup(_)), "{first:?}");
+        s.finish(first, Some(Err(PtzError::Timeout { timeout_ms: 250 })), t);
+        assert_eq!(next_setup(&mut s, &mut t), first, "a timeout is retried");
+        s.finish(first, Some(Ok(None)), t);
+        let n = s.setup_pending();
+        let second = next_setup(&mut s, &mut t);
+        s.finish(
+            second,
+            Some(Err(PtzError::Rejected("unsupported".into()))),
+            t,
+        );
+        assert_eq!(
+            s.setup_pending(),
+            n - 1,
+            "an unsupported step is not sent again"
+        );
+        assert_eq!(s.stats.setup_rejected, 1);
+        assert_eq!(
+            s.stats.consecutive_failures, 0,
+            "a refusal is not an outage"
+        );
+    }
+
     #[test]
     fn stop_goes_first_and_rates_coalesce() {
-        let mut s = WorkerState::new(WorkerParams::default());
+        let mut s = WorkerState::new(no_setup());
         s.submit(PtzCommand::Zoom { state: 2 });
         s.submit(PtzCommand::PanTiltRate {
             pan_rad_s: 0.1,
@@ -499,7 +647,7 @@ mod tests {
 
     #[test]
     fn a_rate_every_frame_does_not_starve_the_zoom() {
-        let mut s = WorkerState::new(WorkerParams::default());
+        let mut s = WorkerState::new(no_setup());
         let rate = PtzCommand::PanTiltRate {
             pan_rad_s: 0.1,
             tilt_rad_s: 0.0,
@@ -525,7 +673,7 @@ mod tests {
 
     #[test]
     fn failures_back_off_and_a_failed_stop_is_retried() {
-        let mut s = WorkerState::new(WorkerParams::default());
+        let mut s = WorkerState::new(no_setup());
         s.submit(PtzCommand::Stop);
         let job = s.take_job(0.0, 0.0).unwrap();
         s.finish(job, Some(Err(PtzError::Timeout { timeout_ms: 300 })), 0.0);
@@ -537,7 +685,7 @@ mod tests {
         assert!((s.next_due(0.0) - 0.15).abs() < 1e-12);
         assert_eq!(s.stats.consecutive_failures, 2);
         // A failed rate is not retried.
-        let mut s = WorkerState::new(WorkerParams::default());
+        let mut s = WorkerState::new(no_setup());
         let rate = PtzCommand::PanTiltRate {
             pan_rad_s: 0.1,
             tilt_rad_s: 0.0,

@@ -191,6 +191,7 @@ pub fn run(cfg: Config, opts: RunOptions) -> Result<RunSummary, ServiceError> {
             let params = WorkerParams {
                 poll_interval_s: cfg.camera.poll_interval_s,
                 head_model: cfg.camera.head_model(),
+                setup: cfg.camera.setup,
                 ..WorkerParams::default()
             };
             Some(Arc::new(

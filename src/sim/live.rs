@@ -190,7 +190,8 @@ impl FrameSource for LiveSim {
                 r0.position = [-1000.0, 0.0, 0.0];
                 r1.position = r0.position;
             }
-            let image = self.renderer.render(k, &v0, &v1, &r0, &r1);
+            let gain = self.head.lens().exposure_gain();
+            let image = self.renderer.render_exposed(k, &v0, &v1, &r0, &r1, gain);
             self.delivered += 1;
             return Ok(Some(Frame {
                 index: k,

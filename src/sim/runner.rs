@@ -277,6 +277,7 @@ fn open_link(scenario: &Scenario, o: &SimOptions, clock: &ManualClock) -> Result
         WorkerParams {
             poll_interval_s: cfg.camera.poll_interval_s,
             head_model: cfg.camera.head_model(),
+            setup: cfg.camera.setup,
             ..WorkerParams::default()
         },
     );
@@ -450,7 +451,7 @@ fn render_frame(
         rec.truth_px = None;
     }
     let tr = Instant::now();
-    let image = renderer.render(k, &v0, &v1, &r0, &r1);
+    let image = renderer.render_exposed(k, &v0, &v1, &r0, &r1, head.lens().exposure_gain());
     rec.render_wall_s = tr.elapsed().as_secs_f64();
     image
 }

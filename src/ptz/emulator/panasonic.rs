@@ -1,8 +1,9 @@
-//! The Panasonic AW side of the emulator: `/cgi-bin/aw_ptz?cmd=…&res=1` over HTTP, as the AW-HE40
-//! answers it (busy within 130 ms of the previous transaction, out-of-range and unknown commands,
+//! The Panasonic AW side of the emulator: `/cgi-bin/aw_ptz?cmd=…&res=1` (and `aw_cam` for the
+//! camera set-up) over HTTP, as the AW-HE40 answers it (busy within 130 ms of the previous transaction, out-of-range and unknown commands,
 //! basic auth).
 
 use super::{Fate, Shared};
+use crate::ptz::setup::{parse_panasonic, PanasonicCgi};
 use crate::ptz::{PtzCamera, PtzCommand};
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
@@ -63,9 +64,11 @@ fn panasonic_answer(
 ) -> (u16, String) {
     let url = req.url();
     let path = url.split('?').next().unwrap_or("");
-    if path != "/cgi-bin/aw_ptz" {
-        return (404, "not found".into());
-    }
+    let cgi = match path {
+        "/cgi-bin/aw_ptz" => PanasonicCgi::Ptz,
+        "/cgi-bin/aw_cam" => PanasonicCgi::Cam,
+        _ => return (404, "not found".into()),
+    };
     if let Some((u, p)) = &sh.cfg.auth {
         use base64::Engine as _;
         let want = format!(
@@ -84,7 +87,10 @@ fn panasonic_answer(
     let Some(cmd) = query_param(url, "cmd") else {
         return (400, "missing cmd".into());
     };
-    let name = command_name(cmd.trim_start_matches('#')).to_string();
+    let name = match cgi {
+        PanasonicCgi::Ptz => command_name(cmd.trim_start_matches('#')).to_string(),
+        PanasonicCgi::Cam => cmd.split(':').next().unwrap_or("").to_string(),
+    };
     let now = sh.head.clock().now();
     if last_tx.is_some_and(|t| now - t < sh.cfg.min_interval_s - 1e-3) {
         *last_tx = Some(now);
@@ -96,17 +102,32 @@ fn panasonic_answer(
         Fate::Busy => format!("eR2:{name}"),
         Fate::Garble => "\u{1}?~".to_string(),
         Fate::Truncate => {
-            let full = panasonic_execute(sh, &cmd);
+            let full = execute(sh, cgi, &cmd);
             full[..full.len() / 2].to_string()
         }
-        Fate::Normal => panasonic_execute(sh, &cmd),
+        Fate::Normal => execute(sh, cgi, &cmd),
     };
     (200, body)
 }
 
+/// A command on `cgi`: `aw_cam` takes the camera settings of the set-up (its reply repeats the
+/// command), `aw_ptz` the rest.
+fn execute(sh: &Shared, cgi: PanasonicCgi, cmd: &str) -> String {
+    match cgi {
+        PanasonicCgi::Ptz => panasonic_execute(sh, cmd),
+        PanasonicCgi::Cam => match parse_panasonic(cgi, cmd) {
+            Some(step) => match sh.head.apply_setup(&step) {
+                Ok(()) => cmd.to_string(),
+                Err(_) => format!("eR2:{}", cmd.split(':').next().unwrap_or("")),
+            },
+            None => format!("eR1:{}", cmd.split(':').next().unwrap_or("")),
+        },
+    }
+}
+
 /// The command part of `#CMDdata` (data may start with hex letters, so match known names).
 fn command_name(body: &str) -> &str {
-    const KNOWN: [&str; 7] = ["APC", "APS", "AXZ", "PTS", "GZ", "Z", "O"];
+    const KNOWN: [&str; 9] = ["APC", "APS", "AXZ", "AXF", "AXI", "PTS", "GZ", "Z", "O"];
     KNOWN
         .iter()
         .find(|k| body.starts_with(**k))
@@ -222,6 +243,13 @@ fn panasonic_execute(sh: &Shared, cmd: &str) -> String {
             });
             format!("zS{data}")
         }
+        "AXF" | "AXI" => match parse_panasonic(PanasonicCgi::Ptz, cmd) {
+            Some(step) => match sh.head.apply_setup(&step) {
+                Ok(()) => format!("{}{data}", name.to_lowercase()),
+                Err(_) => format!("eR2:{name}"),
+            },
+            None => err3(),
+        },
         "O" => "p1".to_string(),
         _ => format!("eR1:{name}"),
     }

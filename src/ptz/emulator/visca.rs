@@ -2,6 +2,7 @@
 //! the error replies, over IP (UDP) and raw over TCP.
 
 use super::{spawn, Fate, Shared};
+use crate::ptz::setup::{parse_visca, CameraSetup};
 use crate::ptz::virtual_ptz::VirtualPtz;
 use crate::ptz::visca;
 use crate::ptz::{PtzCamera, PtzCommand};
@@ -214,6 +215,15 @@ impl ViscaCore {
                     vec![v]
                 }
                 Err(_) => err(0, visca::ERR_NOT_EXECUTABLE),
+            },
+            // The camera set-up: CAM_Focus Manual / Direct, CAM_AE Manual, CAM_Iris Direct,
+            // CAM_WB (the focus range of a Sony FCB block).
+            [0x01, 0x04, ..] => match parse_visca(body, &CameraSetup::default()) {
+                Some(step) => match head.apply_setup(&step) {
+                    Ok(()) => ack_done(1),
+                    Err(_) => err(0, visca::ERR_NOT_EXECUTABLE),
+                },
+                None => err(0, visca::ERR_SYNTAX),
             },
             _ => err(0, visca::ERR_SYNTAX),
         }

@@ -262,13 +262,40 @@ impl Renderer {
         robot0: &RobotPose,
         robot1: &RobotPose,
     ) -> RgbImage {
+        self.render_exposed(index, view0, view1, robot0, robot1, 1.0)
+    }
+
+    /// [`render`](Self::render) with `gain` times the light on the sensor (the head's iris against
+    /// the default set-up's, [`crate::ptz::setup::LensState::exposure_gain`]): the scene is
+    /// brighter and the LEDs' glare spreads (by day too, once the gain is above 1).
+    pub fn render_exposed(
+        &self,
+        index: u64,
+        view0: &CameraView,
+        view1: &CameraView,
+        robot0: &RobotPose,
+        robot1: &RobotPose,
+        gain: f64,
+    ) -> RgbImage {
+        let gain = if gain.is_finite() {
+            gain.clamp(0.01, 100.0)
+        } else {
+            1.0
+        } as f32;
         let (w, h) = (self.cfg.width as usize, self.cfg.height as usize);
         let (v0, v1) = (self.fit(view0), self.fit(view1));
         // Scratch buffers are kept per thread between frames (a re-entrant call on the same
         // thread simply finds none and allocates).
         let mut bg = take_scratch(&BG_SCRATCH);
         let (cols, rows) = self.background(&v0, &v1, &mut bg);
-        let canvas = self.robot_layer(&v0, &v1, robot0, robot1, take_scratch(&CANVAS_SCRATCH));
+        let canvas = self.robot_layer(
+            &v0,
+            &v1,
+            robot0,
+            robot1,
+            take_scratch(&CANVAS_SCRATCH),
+            gain,
+        );
         let up = post::Upsampler::new(&bg, cols, rows, BG_STEP, w);
         let mut out = vec![0u8; w * h * 3];
         post::finish(
@@ -278,6 +305,7 @@ impl Renderer {
             post::frame_key(self.seed, index, 1),
             &up,
             canvas.as_ref(),
+            gain,
         );
         if self.cfg.jpeg_quality > 0 {
             jpeg::round_trip(&mut out, w, h, self.cfg.jpeg_quality);
@@ -330,6 +358,7 @@ impl Renderer {
         robot0: &RobotPose,
         robot1: &RobotPose,
         buf: Vec<f32>,
+        gain: f32,
     ) -> Option<robot::Canvas> {
         // Sub-exposure instants: enough that consecutive LED images overlap (≤ ~1 px apart).
         let travel = self.led_travel_px(v0, v1, robot0, robot1);
@@ -367,7 +396,11 @@ impl Renderer {
             self.cfg.led_rgb,
             self.cfg.exposure_s,
             &mirrors,
-            if night { BLOOM_GAIN } else { 0.0 },
+            if night {
+                BLOOM_GAIN * gain
+            } else {
+                BLOOM_GAIN * (gain - 1.0).max(0.0)
+            },
         );
         Some(c)
     }

@@ -193,7 +193,7 @@ impl<'a> Upsampler<'a> {
 }
 
 /// Builds each frame row (background from `up`, the robot layer over it), adds read + shot
-/// noise and quantises to 8 bits. Row y draws from ChaCha8 stream y of the frame's key, so the
+/// noise and quantises to 8 bits; `gain` scales the light before the noise (the iris). Row y draws from ChaCha8 stream y of the frame's key, so the
 /// bytes do not depend on how rows are spread over threads. `sigma == 0` gives a noise-free,
 /// only quantised image.
 pub(crate) fn finish(
@@ -203,6 +203,7 @@ pub(crate) fn finish(
     key: [u8; 32],
     up: &Upsampler,
     layer: Option<&Canvas>,
+    gain: f32,
 ) {
     let table = normal_table();
     let sigma = sigma.max(0.0) as f32;
@@ -223,6 +224,9 @@ pub(crate) fn finish(
                         }
                     }
                 }
+            }
+            if gain != 1.0 {
+                row.iter_mut().for_each(|v| *v *= gain);
             }
             if sigma == 0.0 {
                 for (o, &v) in orow.iter_mut().zip(row.iter()) {

@@ -540,11 +540,19 @@ fn stage_timing() {
         let copy = ms(&mut || buf.copy_from_slice(&clean));
         let smear = smear - copy;
         let mut layer = None;
-        let robot = ms(&mut || layer = r.robot_layer(&v0, &v1, &p0, &p1, Vec::new()));
+        let robot = ms(&mut || layer = r.robot_layer(&v0, &v1, &p0, &p1, Vec::new(), 1.0));
         let mut out = vec![0u8; w * h * 3];
         let finish = ms(&mut || {
             let up = post::Upsampler::new(&buf, cols, rows, BG_STEP, w);
-            post::finish(&mut out, w, cfg.noise_sigma, [1; 32], &up, layer.as_ref());
+            post::finish(
+                &mut out,
+                w,
+                cfg.noise_sigma,
+                [1; 32],
+                &up,
+                layer.as_ref(),
+                1.0,
+            );
         });
         let frame = out.clone();
         let jpeg = ms(&mut || {
@@ -647,5 +655,44 @@ fn night_bloom_widens_the_ring_beyond_its_glow() {
     assert!(
         g_dark > g_mixed + 5.0,
         "night {g_dark:.1} vs day {g_mixed:.1}"
+    );
+}
+
+#[test]
+fn a_wider_iris_brightens_the_scene_and_lets_the_leds_bloom_by_day() {
+    // The same day frame at the default set-up's exposure and at an automatic iris (half open:
+    // 2^(5.5·0.25) = 2.6× the light): the background brightens in proportion until it clips, and
+    // LED-coloured glare appears outside the ring where the default frame has none.
+    let pose = RobotPose::level([3.0, 0.5, 1.8]);
+    let (w, h) = (640, 360);
+    let view = aimed_view(pose.position, 24.21, w, h);
+    let (u, v, depth) = view.project(pose.position).unwrap();
+    let r_px = view.focal() * 0.15 / depth;
+    let ring: Vec<(f64, f64)> = (0..72)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / 72.0;
+            (u + (r_px + 10.0) * a.cos(), v + (r_px + 10.0) * a.sin())
+        })
+        .collect();
+    let r = Renderer::new(clean(Backdrop::Indoor, Lighting::IndoorMixed, w, h), 3);
+    let gain = crate::ptz::setup::LensState::factory().exposure_gain();
+    let set_up = render_still(&r, 0, &view, &pose);
+    let auto = r.render_exposed(0, &view, &view, &pose, &pose, gain);
+    let (m1, m2) = (mean_level(&set_up), mean_level(&auto));
+    assert!(
+        m2 > 1.8 * m1,
+        "mean level {m1:.1} → {m2:.1} at {gain:.2}× the light"
+    );
+    let (g1, g2) = (
+        green_excess_at(&set_up, &ring),
+        green_excess_at(&auto, &ring),
+    );
+    assert!(g2 > g1 + 5.0, "glare outside the ring {g1:.1} → {g2:.1}");
+    assert!(saturated_green(&auto).len() > saturated_green(&set_up).len());
+    // Gain 1 is the frame `render` gives.
+    assert!(
+        r.render_exposed(0, &view, &view, &pose, &pose, 1.0)
+            .as_raw()
+            == set_up.as_raw()
     );
 }
