@@ -171,3 +171,31 @@ fn csv_trajectory_runs_and_json_has_the_documented_keys() {
         assert!(d < 1e-6 * r.rho_m, "position is rho along the ray: {d}");
     }
 }
+
+/// `[camera] video_latency_s` is what the pipeline takes off a frame's arrival to find the pose it
+/// was exposed at. Configured as the simulator's true 60 ms, the pose is the exposure's; configured
+/// 300 ms off, the rays lag the turning head and the 3D error grows (measured on these 200 frames:
+/// median 0.21 m matched against 1.03 m 300 ms off; bound: at least twice, and 0.1 m, worse).
+#[test]
+fn a_wrong_video_latency_costs_accuracy() {
+    let s = Scenario::builtin("s-path", 1).unwrap();
+    let median = |latency: f64| {
+        let mut o = SimOptions {
+            frames: Some(200),
+            seed: 1,
+            detector: DetectorChoice::Traditional,
+            ..SimOptions::default()
+        };
+        o.config.camera.video_latency_s = latency;
+        let r = Report::from_run(&runner::run(&s, &o, |_, _| {}).unwrap());
+        let apf = r.rows.iter().find(|row| row.name == "APF |φ|·ecc").unwrap();
+        apf.err3d_median_m.unwrap()
+    };
+    let truth = SimOptions::default().video_latency_s;
+    let (matched, off) = (median(truth), median(truth + 0.3));
+    eprintln!("3D median: {matched:.3} m matched, {off:.3} m with 300 ms too much");
+    assert!(
+        off > 2.0 * matched && off > matched + 0.1,
+        "{matched} vs {off}"
+    );
+}

@@ -137,6 +137,9 @@ pub struct CameraConfig {
     pub latency_s: f64,
     pub accel_deg_s2: f64,
     pub zoom_time_per_state_s: f64,
+    /// From a frame's exposure to its arrival in the capture buffer (the camera's video pipeline,
+    /// HDMI/SDI, the capture device): the pose is looked up that much before the frame's time.
+    pub video_latency_s: f64,
     /// Focus, iris and white balance sent before the first steering command (`[camera.setup]`).
     pub setup: crate::ptz::setup::CameraSetup,
 }

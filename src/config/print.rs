@@ -131,6 +131,7 @@ fn camera(c: &CameraConfig) -> RawCamera {
         latency_s: Some(c.latency_s),
         accel_deg_s2: Some(c.accel_deg_s2),
         zoom_time_per_state_s: Some(c.zoom_time_per_state_s),
+        video_latency_s: Some(c.video_latency_s),
         setup: Some(setup(&c.setup)),
     }
 }

@@ -101,6 +101,8 @@ pub struct RawCamera {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub zoom_time_per_state_s: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    pub video_latency_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub setup: Option<RawSetup>,
 }
 
@@ -664,6 +666,13 @@ impl RawCamera {
                 c.zoom_time_per_state_s.unwrap_or(0.35),
                 |v| v > 0.0 && v <= 30.0,
                 "above 0 and at most 30 s",
+            )?,
+            video_latency_s: range(
+                "camera",
+                "video_latency_s",
+                c.video_latency_s.unwrap_or(0.06),
+                |v| (0.0..=1.0).contains(&v),
+                "0 to 1 s",
             )?,
             setup: c.setup.unwrap_or_default().validate()?,
         };

@@ -222,7 +222,8 @@ pub fn pipeline(
         }
         let pose: Option<PtzPose> = match (&worker, recorded_pose) {
             (_, Some(p)) => Some(p),
-            (Some(w), None) => w.pose_at(frame.t_s),
+            // The pose when the frame was exposed: its arrival less the video path's latency.
+            (Some(w), None) => w.pose_at(frame.t_s - c.cfg.camera.video_latency_s),
             // Plain images with no camera and no recorded pose: a camera at rest, said once.
             (None, None) => {
                 if !at_rest_said {

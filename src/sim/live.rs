@@ -193,9 +193,10 @@ impl FrameSource for LiveSim {
             let gain = self.head.lens().exposure_gain();
             let image = self.renderer.render_exposed(k, &v0, &v1, &r0, &r1, gain);
             self.delivered += 1;
+            // Stamped on arrival, as a capture device stamps its buffers.
             return Ok(Some(Frame {
                 index: k,
-                t_s: t_exp,
+                t_s: arrive,
                 image: image.into(),
             }));
         }

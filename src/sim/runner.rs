@@ -456,6 +456,9 @@ fn render_frame(
     image
 }
 
+/// Seconds of PTZ traffic before the first frame (see [`run`]).
+pub const START_LEAD_S: f64 = 2.0;
+
 /// Runs a scenario; `progress(done, total)` is called after each frame.
 ///
 /// Frames are exposed at k/fps and reach the pipeline `video_latency_s` later; the pipeline takes
@@ -468,7 +471,10 @@ pub fn run(
 ) -> Result<SimRun, SimError> {
     let total = frame_count(scenario, o)?;
     let period = 1.0 / o.fps;
-    let clock = ManualClock::new(0.0);
+    // The service is up before the flight starts: the PTZ link's first transactions (the start's
+    // stop and zoom-out, the camera set-up: 2 s at most at the Panasonic's pacing, queries
+    // between) run in the START_LEAD_S before the first frame.
+    let clock = ManualClock::new(-START_LEAD_S);
     let Link {
         head,
         mut worker,
@@ -499,6 +505,7 @@ pub fn run(
     for cmd in pipeline.start() {
         worker.submit(cmd);
     }
+    run_io(&mut worker, 0.0);
     let mut busy_until = 0.0_f64;
     for k in 0..total {
         let t_exp = k as f64 * period;
@@ -532,7 +539,9 @@ pub fn run(
 
         // ---- the pipeline: pixels and replies only from here ----
         let tp = Instant::now();
-        let Some(pose) = worker.pose_at(t_exp) else {
+        // The pipeline knows when the frame arrived, not when it was exposed: it takes the
+        // configured video latency off (the simulator's true one is `o.video_latency_s`).
+        let Some(pose) = worker.pose_at(arrive - o.config.camera.video_latency_s) else {
             // No position reply yet (a paced camera's first ones are its start commands): the
             // frame waits, as in the appliance, rather than being read with a made-up pose.
             frames.push(rec);
