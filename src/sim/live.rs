@@ -248,7 +248,9 @@ mod tests {
         assert!(src.next_frame(Duration::ZERO).unwrap().is_none());
         clock.set(0.07);
         let f = src.next_frame(Duration::ZERO).unwrap().unwrap();
-        assert_eq!((f.index, f.t_s), (0, 0.0));
+        // Stamped on arrival: exposed at 0, in the buffer 60 ms later.
+        assert_eq!(f.index, 0);
+        assert!((f.t_s - VIDEO_LATENCY_S).abs() < 1e-12, "{}", f.t_s);
         assert_eq!((f.image.width(), f.image.height()), (320, 180));
         // Rendering fell behind by two frames: the newest comes next.
         clock.set(0.27);
