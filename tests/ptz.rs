@@ -262,6 +262,33 @@ fn the_camera_set_up_reaches_the_head_over_every_protocol() {
     }
 }
 
+/// `[camera] zoom_positions` reach the wire: opened from its URL with a calibrated table, the
+/// client sends state 2 as the table's third position, which the emulated camera (keeping the
+/// even spread) reads as its own fractional state.
+#[test]
+fn configured_zoom_positions_are_what_the_client_sends() {
+    use ptzloc::ptz::scale::ZoomScale;
+    use ptzloc::ptz::url::{open, CameraUrl, OpenOptions};
+    let (emu, clock) = emulator(EmulatedProtocol::Panasonic);
+    let mut o = OpenOptions::new(8);
+    o.timeout_s = Some(2.0);
+    o.zoom_positions = Some(vec![0x555, 0x600, 0x700, 0x800, 0x900, 0xA00, 0xC00, 0xFFF]);
+    let url = CameraUrl::parse(&emu.url()).unwrap();
+    let mut cam = open(&url, &o, Arc::new(clock.clone())).unwrap();
+    cam.command(PtzCommand::Zoom { state: 2 }).unwrap();
+    tick(&clock, 5.0);
+    let want = ZoomScale::linear(8, 0x555, 0xFFF).state_of(0x700);
+    let z = emu.head().true_state_at(clock.now()).zoom_pos;
+    assert!(
+        (z - want).abs() < 1e-3,
+        "zoom {z}, want {want} (0x700 on the even spread)"
+    );
+    assert!(
+        (z - 2.0).abs() > 0.5,
+        "the even spread would have gone to state 2"
+    );
+}
+
 #[test]
 fn visca_absolute_moves_hold_sockets_until_they_arrive() {
     let (emu, clock) = emulator(EmulatedProtocol::ViscaTcp);

@@ -140,6 +140,9 @@ pub struct CameraConfig {
     /// From a frame's exposure to its arrival in the capture buffer (the camera's video pipeline,
     /// HDMI/SDI, the capture device): the pose is looked up that much before the frame's time.
     pub video_latency_s: f64,
+    /// The protocol's zoom position of each zoom state, wide to tele (None: spread evenly over
+    /// the protocol's range until calibrated).
+    pub zoom_positions: Option<Vec<u32>>,
     /// Focus, iris and white balance sent before the first steering command (`[camera.setup]`).
     pub setup: crate::ptz::setup::CameraSetup,
 }

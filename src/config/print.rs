@@ -132,6 +132,10 @@ fn camera(c: &CameraConfig) -> RawCamera {
         accel_deg_s2: Some(c.accel_deg_s2),
         zoom_time_per_state_s: Some(c.zoom_time_per_state_s),
         video_latency_s: Some(c.video_latency_s),
+        zoom_positions: c
+            .zoom_positions
+            .as_ref()
+            .map(|p| p.iter().map(|&v| v as i64).collect()),
         setup: Some(setup(&c.setup)),
     }
 }

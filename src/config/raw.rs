@@ -103,6 +103,8 @@ pub struct RawCamera {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub video_latency_s: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    pub zoom_positions: Option<Vec<i64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub setup: Option<RawSetup>,
 }
 
@@ -543,6 +545,19 @@ impl RawConfig {
             "above 0.01 and at most 10 m",
         )?;
         let zoom = self.zoom.validate()?;
+        if let Some(p) = &camera.zoom_positions {
+            let n = zoom.hfov_rad.len();
+            if p.len() != n {
+                return Err(Invalid::new(
+                    "camera",
+                    "zoom_positions",
+                    format!("{} positions", p.len()),
+                    format!(
+                        "one protocol zoom position per zoom state: {n}, as [zoom] hfov_deg has"
+                    ),
+                ));
+            }
+        }
         let (detect, led_colour) = self.detect.validate(base, self.marker.colour)?;
         self.controller.validate().map_err(|e| match e {
             crate::control::ControlError::OutOfRange {
@@ -621,6 +636,33 @@ impl RawCamera {
             crate::ptz::url::CameraUrl::parse(&url)
                 .map_err(|e| Invalid::new("camera", "url", &url, e.to_string()))?;
         }
+        let zoom_positions = match c.zoom_positions {
+            None => None,
+            Some(p) => {
+                // The protocol's zoom range: Panasonic AW 555h–FFFh, VISCA 0–4000h.
+                let (lo, hi, name) = if url.starts_with("panasonic:") || url == "emulated:panasonic"
+                {
+                    (0x555, 0xFFF, "1365 to 4095 (555h–FFFh, Panasonic AW)")
+                } else if url == "sim" {
+                    (0, 0xFFFF, "0 to 65535")
+                } else {
+                    (0, 0x4000, "0 to 16384 (0–4000h, VISCA)")
+                };
+                let shown = format!("{p:?}");
+                if p.len() < 2
+                    || p.iter().any(|&v| !(lo..=hi).contains(&v))
+                    || p.windows(2).any(|w| w[1] <= w[0])
+                {
+                    return Err(Invalid::new(
+                        "camera",
+                        "zoom_positions",
+                        shown,
+                        format!("protocol zoom positions, wide to tele, strictly increasing, each {name}"),
+                    ));
+                }
+                Some(p.iter().map(|&v| v as u32).collect())
+            }
+        };
         let camera = CameraConfig {
             url,
             timeout_s: range(
@@ -667,6 +709,7 @@ impl RawCamera {
                 |v| v > 0.0 && v <= 30.0,
                 "above 0 and at most 30 s",
             )?,
+            zoom_positions,
             video_latency_s: range(
                 "camera",
                 "video_latency_s",

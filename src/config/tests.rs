@@ -291,3 +291,49 @@ fn the_camera_set_up_takes_words_and_positions_and_names_a_bad_one() {
     let e = parse("[camera.setup]\nexposure = 1\n", Path::new("x.toml")).unwrap_err();
     assert!(e.to_string().contains("exposure"), "{e}");
 }
+
+#[test]
+fn zoom_positions_are_checked_against_the_protocol_and_the_zoom_table() {
+    let ok = "[camera]\nurl = \"panasonic://10.0.0.2\"\nzoom_positions = [1365, 1600, 1900, 2200, 2600, 3000, 3500, 4095]\n[source]\nkind = \"v4l2\"\n";
+    let c = parse(ok, Path::new("x.toml")).unwrap();
+    assert_eq!(c.camera.zoom_positions.as_ref().unwrap()[1], 1600);
+    assert_eq!(
+        parse("", Path::new("x.toml"))
+            .unwrap()
+            .camera
+            .zoom_positions,
+        None
+    );
+    for (positions, why) in [
+        ("[1365, 1600, 1900]", "3 positions for 8 states"),
+        (
+            "[1365, 1600, 1600, 2200, 2600, 3000, 3500, 4095]",
+            "not increasing",
+        ),
+        (
+            "[0, 1600, 1900, 2200, 2600, 3000, 3500, 4095]",
+            "below 555h",
+        ),
+        (
+            "[1365, 1600, 1900, 2200, 2600, 3000, 3500, 5000]",
+            "above FFFh",
+        ),
+    ] {
+        let text = format!(
+            "[camera]\nurl = \"panasonic://10.0.0.2\"\nzoom_positions = {positions}\n[source]\nkind = \"v4l2\"\n"
+        );
+        match parse(&text, Path::new("x.toml")).unwrap_err() {
+            ConfigError::Invalid { detail, .. } => {
+                assert_eq!(
+                    (detail.section.as_str(), detail.key.as_str()),
+                    ("camera", "zoom_positions"),
+                    "{why}"
+                )
+            }
+            other => panic!("{why}: {other}"),
+        }
+    }
+    // VISCA's range is 0–4000h.
+    let visca = "[camera]\nurl = \"visca-udp://10.0.0.3\"\nzoom_positions = [0, 2000, 4000, 6000, 8000, 10000, 13000, 16384]\n[source]\nkind = \"v4l2\"\n";
+    assert!(parse(visca, Path::new("x.toml")).is_ok());
+}

@@ -170,6 +170,9 @@ pub struct OpenOptions {
     pub visca: Option<ViscaParams>,
     pub timeout_s: Option<f64>,
     pub position_age_s: Option<f64>,
+    /// The protocol's zoom position of each state (the calibrated `[camera] zoom_positions`)
+    /// over the protocol's even default.
+    pub zoom_positions: Option<Vec<u32>>,
 }
 
 impl OpenOptions {
@@ -180,6 +183,7 @@ impl OpenOptions {
             visca: None,
             timeout_s: None,
             position_age_s: None,
+            zoom_positions: None,
         }
     }
 }
@@ -209,6 +213,11 @@ pub fn open(
             .unwrap_or_else(|| ViscaParams::new(o.zoom_states));
         p.address = address;
         o.override_into(&mut p.timeout_s, &mut p.position_age_s);
+        if let Some(z) = &o.zoom_positions {
+            p.scale.zoom = super::scale::ZoomScale {
+                positions: z.clone(),
+            };
+        }
         p
     };
     Ok(match url {
@@ -220,6 +229,11 @@ pub fn open(
             p.address = format!("{host}:{port}");
             p.auth = auth.clone();
             o.override_into(&mut p.timeout_s, &mut p.position_age_s);
+            if let Some(z) = &o.zoom_positions {
+                p.scale.zoom = super::scale::ZoomScale {
+                    positions: z.clone(),
+                };
+            }
             Box::new(PanasonicCamera::new(p, clock)?)
         }
         CameraUrl::ViscaUdp {

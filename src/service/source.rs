@@ -36,6 +36,7 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
         let mut o = crate::ptz::url::OpenOptions::new(zoom_states);
         o.timeout_s = Some(cfg.camera.timeout_s);
         o.position_age_s = Some(cfg.camera.position_age_s);
+        o.zoom_positions = cfg.camera.zoom_positions.clone();
         crate::ptz::url::open(&u, &o, clock.clone())
             .map_err(|e| ServiceError::Start(format!("camera {url}: {e}")))
     };

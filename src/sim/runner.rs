@@ -265,6 +265,9 @@ fn open_link(scenario: &Scenario, o: &SimOptions, clock: &ManualClock) -> Result
             let mut oo = crate::ptz::url::OpenOptions::new(states);
             oo.timeout_s = Some(cfg.camera.timeout_s);
             oo.position_age_s = Some(cfg.camera.position_age_s);
+            // The configured positions are the client's belief; the emulated camera keeps its
+            // own (the even spread), as a real one keeps what it really does.
+            oo.zoom_positions = cfg.camera.zoom_positions.clone();
             (
                 crate::ptz::url::open(&url, &oo, clock_arc.clone())?,
                 Some(emu),
