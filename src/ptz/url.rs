@@ -198,6 +198,15 @@ impl OpenOptions {
             *position_age_s = a;
         }
     }
+
+    /// The configured zoom positions over a protocol's even default.
+    fn override_zoom(&self, scale: &mut super::scale::ProtocolScale) {
+        if let Some(z) = &self.zoom_positions {
+            scale.zoom = super::scale::ZoomScale {
+                positions: z.clone(),
+            };
+        }
+    }
 }
 
 /// Opens the camera a URL names.
@@ -213,11 +222,7 @@ pub fn open(
             .unwrap_or_else(|| ViscaParams::new(o.zoom_states));
         p.address = address;
         o.override_into(&mut p.timeout_s, &mut p.position_age_s);
-        if let Some(z) = &o.zoom_positions {
-            p.scale.zoom = super::scale::ZoomScale {
-                positions: z.clone(),
-            };
-        }
+        o.override_zoom(&mut p.scale);
         p
     };
     Ok(match url {
@@ -229,11 +234,7 @@ pub fn open(
             p.address = format!("{host}:{port}");
             p.auth = auth.clone();
             o.override_into(&mut p.timeout_s, &mut p.position_age_s);
-            if let Some(z) = &o.zoom_positions {
-                p.scale.zoom = super::scale::ZoomScale {
-                    positions: z.clone(),
-                };
-            }
+            o.override_zoom(&mut p.scale);
             Box::new(PanasonicCamera::new(p, clock)?)
         }
         CameraUrl::ViscaUdp {

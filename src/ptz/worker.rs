@@ -243,11 +243,13 @@ impl WorkerState {
                     Job::Query => self.stats.queries += 1,
                     Job::Setup(_) => self.stats.setup_sent += 1,
                 }
-                let steps = self.p.setup.steps();
-                if self.stats.consecutive_failures >= OUTAGE_FAILURES && !steps.is_empty() {
+                if self.stats.consecutive_failures >= OUTAGE_FAILURES {
                     // Back after an outage: it may have restarted in its automatic modes.
-                    self.setup_pending = steps.into();
-                    self.stats.setup_resent += 1;
+                    let steps = self.p.setup.steps();
+                    if !steps.is_empty() {
+                        self.setup_pending = steps.into();
+                        self.stats.setup_resent += 1;
+                    }
                 }
                 if let Some(r) = report {
                     self.history.push(r);

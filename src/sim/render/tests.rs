@@ -629,21 +629,26 @@ fn dark_room_window_mirrors_the_ring_and_the_day_facade_does_not() {
     );
 }
 
+/// 72 points on a circle `gap_px` outside the 0.3-m ring's image (10 px: several glow σ, about
+/// one bloom σ).
+fn around_the_ring(view: &CameraView, pose: &RobotPose, gap_px: f64) -> Vec<(f64, f64)> {
+    let (u, v, depth) = view.project(pose.position).unwrap();
+    let r_px = view.focal() * 0.15 / depth;
+    (0..72)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / 72.0;
+            (u + (r_px + gap_px) * a.cos(), v + (r_px + gap_px) * a.sin())
+        })
+        .collect()
+}
+
 #[test]
 fn night_bloom_widens_the_ring_beyond_its_glow() {
     // Far from the ring line the dark frame holds LED-coloured glare; by day it does not.
     let pose = RobotPose::level([3.0, 0.5, 1.8]);
     let (w, h) = (640, 360);
     let view = aimed_view(pose.position, 24.21, w, h);
-    let (u, v, depth) = view.project(pose.position).unwrap();
-    let r_px = view.focal() * 0.15 / depth;
-    // Points on a circle 10 px outside the ring's image (several glow σ, about one bloom σ).
-    let ring: Vec<(f64, f64)> = (0..72)
-        .map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / 72.0;
-            (u + (r_px + 10.0) * a.cos(), v + (r_px + 10.0) * a.sin())
-        })
-        .collect();
+    let ring = around_the_ring(&view, &pose, 10.0);
     let dark = Renderer::new(clean(Backdrop::Indoor, Lighting::Dark, w, h), 3);
     let g_dark = green_excess_at(&render_still(&dark, 0, &view, &pose), &ring);
     let mixed = Renderer::new(clean(Backdrop::Indoor, Lighting::IndoorMixed, w, h), 3);
@@ -666,14 +671,7 @@ fn a_wider_iris_brightens_the_scene_and_lets_the_leds_bloom_by_day() {
     let pose = RobotPose::level([3.0, 0.5, 1.8]);
     let (w, h) = (640, 360);
     let view = aimed_view(pose.position, 24.21, w, h);
-    let (u, v, depth) = view.project(pose.position).unwrap();
-    let r_px = view.focal() * 0.15 / depth;
-    let ring: Vec<(f64, f64)> = (0..72)
-        .map(|i| {
-            let a = std::f64::consts::TAU * i as f64 / 72.0;
-            (u + (r_px + 10.0) * a.cos(), v + (r_px + 10.0) * a.sin())
-        })
-        .collect();
+    let ring = around_the_ring(&view, &pose, 10.0);
     let r = Renderer::new(clean(Backdrop::Indoor, Lighting::IndoorMixed, w, h), 3);
     let gain = crate::ptz::setup::LensState::factory().exposure_gain();
     let set_up = render_still(&r, 0, &view, &pose);
