@@ -159,6 +159,23 @@ pub fn additive_az_el(view: &CameraView, u: f64, v: f64) -> (f64, f64) {
     (view.pan + tp, view.tilt + tt)
 }
 
+/// R·C·Rᵀ.
+pub fn rotate_cov(r: &[[f64; 3]; 3], c: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let mut rc = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            rc[i][j] = (0..3).map(|k| r[i][k] * c[k][j]).sum();
+        }
+    }
+    let mut out = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            out[i][j] = (0..3).map(|k| rc[i][k] * r[j][k]).sum();
+        }
+    }
+    out
+}
+
 /// Wraps an angle to (−π, π].
 pub fn wrap_pi(a: f64) -> f64 {
     use std::f64::consts::PI;

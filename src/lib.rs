@@ -10,6 +10,7 @@ pub mod control;
 pub mod detect;
 pub mod estimate;
 pub mod geometry;
+pub mod lens;
 pub mod output;
 pub mod pipeline;
 pub mod ptz;

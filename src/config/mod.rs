@@ -202,6 +202,10 @@ pub struct SiteConfig {
     pub heading_rad: f64,
     /// The camera base (pan/tilt centre) in the local frame, metres.
     pub camera_ned_m: [f64; 3],
+    /// The pan axis' roll and pitch from the vertical (`mount_roll_deg`, `mount_pitch_deg`).
+    pub mount: crate::lens::Mount,
+    /// The vehicle's reference point from the ring's centre, in the local frame's axes.
+    pub ring_to_vehicle_m: [f64; 3],
 }
 
 /// The trajectory log.
@@ -273,6 +277,8 @@ pub struct Config {
     pub marker_diameter_m: f64,
     pub led_colour: LedColour,
     pub zoom: ZoomTable,
+    /// Principal point and radial distortion, per zoom state (`[lens]`).
+    pub lens: crate::lens::LensModel,
     pub detect: DetectConfig,
     pub controller: ControllerParams,
     pub filter: FilterConfig,

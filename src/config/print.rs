@@ -24,6 +24,7 @@ impl From<&Config> for RawConfig {
             zoom: RawZoom {
                 hfov_deg: Some(c.zoom.hfov_rad.iter().map(|r| r.to_degrees()).collect()),
             },
+            lens: lens(&c.lens),
             detect: RawDetect {
                 detector: Some(c.detect.detector.name().into()),
                 traditional: c.detect.traditional.clone(),
@@ -46,6 +47,9 @@ impl From<&Config> for RawConfig {
                 ),
                 heading_deg: Some(c.site.heading_rad.to_degrees()),
                 camera_ned_m: Some(c.site.camera_ned_m),
+                mount_roll_deg: Some(c.site.mount.roll_rad.to_degrees()),
+                mount_pitch_deg: Some(c.site.mount.pitch_rad.to_degrees()),
+                ring_to_vehicle_m: Some(c.site.ring_to_vehicle_m),
             },
             output: output(&c.output),
             status: c.status.as_ref().map(|s| RawStatus {
@@ -63,6 +67,30 @@ impl From<&Config> for RawConfig {
                 state_dir: Some(c.service.state_dir.clone()),
             },
         }
+    }
+}
+
+/// A per-state list as the file writes it: one value for every state, or the list.
+fn per_state_value(items: Vec<toml::Value>) -> toml::Value {
+    match items.len() {
+        0 => toml::Value::Float(0.0),
+        1 => items.into_iter().next().expect("one item"),
+        _ => toml::Value::Array(items),
+    }
+}
+
+fn lens(l: &crate::lens::LensModel) -> RawLens {
+    let pair = |o: &[f64; 2]| toml::Value::Array(vec![o[0].into(), o[1].into()]);
+    let offsets = if l.offset_px.is_empty() {
+        pair(&[0.0, 0.0])
+    } else {
+        per_state_value(l.offset_px.iter().map(pair).collect())
+    };
+    let ks = |k: &[f64]| per_state_value(k.iter().map(|&x| x.into()).collect());
+    RawLens {
+        principal_offset_px: Some(offsets),
+        k1: Some(ks(&l.k1)),
+        k2: Some(ks(&l.k2)),
     }
 }
 

@@ -19,6 +19,8 @@ pub struct RawConfig {
     #[serde(default)]
     pub zoom: RawZoom,
     #[serde(default)]
+    pub lens: RawLens,
+    #[serde(default)]
     pub detect: RawDetect,
     #[serde(default)]
     pub controller: ControllerParams,
@@ -221,6 +223,19 @@ pub struct RawZoom {
 
 #[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
+pub struct RawLens {
+    /// `[du, dv]` from the image centre for every zoom state, or one per state.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub principal_offset_px: Option<toml::Value>,
+    /// One number, or one per zoom state.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub k1: Option<toml::Value>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub k2: Option<toml::Value>,
+}
+
+#[derive(Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
 pub struct RawDetect {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub detector: Option<String>,
@@ -252,6 +267,12 @@ pub struct RawSite {
     pub heading_deg: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera_ned_m: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mount_roll_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mount_pitch_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ring_to_vehicle_m: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Default, Deserialize, Serialize)]
@@ -545,6 +566,7 @@ impl RawConfig {
             "above 0.01 and at most 10 m",
         )?;
         let zoom = self.zoom.validate()?;
+        let lens = self.lens.validate(&zoom, &source)?;
         if let Some(p) = &camera.zoom_positions {
             let n = zoom.hfov_rad.len();
             if p.len() != n {
@@ -580,6 +602,7 @@ impl RawConfig {
             marker_diameter_m,
             led_colour,
             zoom,
+            lens,
             detect,
             controller: self.controller,
             filter,
@@ -747,6 +770,124 @@ impl RawZoom {
     }
 }
 
+/// Numbers of a per-zoom-state key: one value (every state) or one per state, as `toml::Value`.
+fn per_state_list(
+    section: &'static str,
+    key: &'static str,
+    v: &toml::Value,
+    states: usize,
+    width: usize,
+) -> Result<Vec<Vec<f64>>, Invalid> {
+    let shown = shorten_value(v);
+    let allowed = || {
+        if width == 1 {
+            format!("a number, or a list of {states} numbers (one per zoom state)")
+        } else {
+            format!(
+                "[{}], or a list of {states} such (one per zoom state)",
+                vec!["number"; width].join(", ")
+            )
+        }
+    };
+    let num = |x: &toml::Value| x.as_float().or_else(|| x.as_integer().map(|i| i as f64));
+    let tuple = |x: &toml::Value| -> Option<Vec<f64>> {
+        if width == 1 {
+            return num(x).map(|n| vec![n]);
+        }
+        let a = x.as_array()?;
+        (a.len() == width).then_some(())?;
+        a.iter().map(num).collect()
+    };
+    if let Some(one) = tuple(v) {
+        return Ok(vec![one]);
+    }
+    let list = v
+        .as_array()
+        .filter(|a| a.len() == states)
+        .and_then(|a| a.iter().map(tuple).collect::<Option<Vec<_>>>())
+        .ok_or_else(|| Invalid::new(section, key, &shown, allowed()))?;
+    Ok(list)
+}
+
+fn shorten_value(v: &toml::Value) -> String {
+    v.to_string()
+}
+
+impl RawLens {
+    /// Principal points near the centre, |k1|, |k2| ≤ 1, and a radial map that
+    /// stays invertible out to the frame's corners at every state's field of view.
+    fn validate(
+        self,
+        zoom: &ZoomTable,
+        source: &SourceConfig,
+    ) -> Result<crate::lens::LensModel, Invalid> {
+        let states = zoom.hfov_rad.len();
+        // A recording's frame size is known only when it plays: a 1080p frame is assumed here.
+        let (w, h) = match source {
+            SourceConfig::Sim { width, height, .. } | SourceConfig::V4l2 { width, height, .. } => {
+                (*width as f64, *height as f64)
+            }
+            SourceConfig::Files { .. } => (1920.0, 1080.0),
+        };
+        let mut lens = crate::lens::LensModel::ideal();
+        if let Some(v) = &self.principal_offset_px {
+            let list = per_state_list("lens", "principal_offset_px", v, states, 2)?;
+            if list.iter().any(|p| {
+                !(p[0].is_finite() && p[1].is_finite())
+                    || p[0].abs() > w / 4.0
+                    || p[1].abs() > h / 4.0
+            }) {
+                return Err(Invalid::new(
+                    "lens",
+                    "principal_offset_px",
+                    shorten_value(v),
+                    format!(
+                        "pixels from the frame's centre, at most a quarter of the frame ({} across, {} down)",
+                        w / 4.0,
+                        h / 4.0
+                    ),
+                ));
+            }
+            lens.offset_px = list.iter().map(|p| [p[0], p[1]]).collect();
+        }
+        for (key, raw) in [("k1", &self.k1), ("k2", &self.k2)] {
+            let Some(v) = raw else { continue };
+            let list = per_state_list("lens", key, v, states, 1)?;
+            if list
+                .iter()
+                .any(|k| !(k[0].is_finite() && k[0].abs() <= 1.0))
+            {
+                return Err(Invalid::new(
+                    "lens",
+                    key,
+                    shorten_value(v),
+                    "numbers from -1 to 1",
+                ));
+            }
+            let ks: Vec<f64> = list.iter().map(|k| k[0]).collect();
+            if key == "k1" {
+                lens.k1 = ks;
+            } else {
+                lens.k2 = ks;
+            }
+        }
+        for s in 0..states {
+            let l = lens.at(s as f64);
+            let r_max = (w / 2.0).hypot(h / 2.0) / crate::geometry::focal_px(zoom.hfov(s as u8), w);
+            if crate::lens::min_radial_slope(l.k1, l.k2, r_max) < 0.2 {
+                return Err(Invalid::new(
+                    "lens",
+                    if self.k2.is_some() { "k2" } else { "k1" },
+                    format!("k1 = {}, k2 = {} at zoom state {s}", l.k1, l.k2),
+                    "a distortion that folds the frame's corners back (its radial slope must stay above 0.2 \
+                     out to the corners): check the sign and the scale (r on the focal plane at 1)",
+                ));
+            }
+        }
+        Ok(lens.canonical())
+    }
+}
+
 impl RawDetect {
     /// The detector sections, and the marker's colour (`[marker] colour`, else the CNN's).
     fn validate(
@@ -866,10 +1007,35 @@ impl RawSite {
                 "three finite numbers in metres",
             ));
         }
+        let level = |key: &'static str, v: Option<f64>| {
+            range(
+                "site",
+                key,
+                v.unwrap_or(0.0),
+                |v| (-10.0..=10.0).contains(&v),
+                "-10 to 10°",
+            )
+            .map(f64::to_radians)
+        };
+        let mount = crate::lens::Mount {
+            roll_rad: level("mount_roll_deg", st.mount_roll_deg)?,
+            pitch_rad: level("mount_pitch_deg", st.mount_pitch_deg)?,
+        };
+        let arm = st.ring_to_vehicle_m.unwrap_or([0.0; 3]);
+        if arm.iter().any(|v| !v.is_finite() || v.abs() > 10.0) {
+            return Err(Invalid::new(
+                "site",
+                "ring_to_vehicle_m",
+                format!("{arm:?}"),
+                "three numbers in metres, each -10 to 10",
+            ));
+        }
         let site = SiteConfig {
             frame,
             heading_rad: heading.to_radians(),
             camera_ned_m: cam,
+            mount,
+            ring_to_vehicle_m: arm,
         };
         Ok(site)
     }

@@ -337,3 +337,50 @@ fn zoom_positions_are_checked_against_the_protocol_and_the_zoom_table() {
     let visca = "[camera]\nurl = \"visca-udp://10.0.0.3\"\nzoom_positions = [0, 2000, 4000, 6000, 8000, 10000, 13000, 16384]\n[source]\nkind = \"v4l2\"\n";
     assert!(parse(visca, Path::new("x.toml")).is_ok());
 }
+
+#[test]
+fn lens_and_mount_keys_are_read_and_a_bad_calibration_is_named() {
+    let c = parse(
+        "[lens]\nprincipal_offset_px = [12, -7.5]\nk1 = [-0.1, -0.08, -0.05, -0.02, 0, 0, 0, 0.01]\n\
+         [site]\nmount_roll_deg = 0.5\nmount_pitch_deg = -1\nring_to_vehicle_m = [0, 0, -0.12]\n",
+        Path::new("cal.toml"),
+    )
+    .unwrap();
+    assert_eq!(c.lens.offset_px, vec![[12.0, -7.5]]);
+    assert_eq!(c.lens.k1.len(), 8);
+    assert!((c.lens.at(0.5).k1 + 0.09).abs() < 1e-12);
+    assert!((c.site.mount.pitch_rad + 1f64.to_radians()).abs() < 1e-12);
+    assert_eq!(c.site.ring_to_vehicle_m, [0.0, 0.0, -0.12]);
+    // The printed form reads back the same.
+    let printed = super::print::to_input_toml(&c).unwrap();
+    let back = parse(&printed, Path::new("cal.toml")).unwrap();
+    assert_eq!(back.lens, c.lens);
+    assert!((back.site.mount.roll_rad - c.site.mount.roll_rad).abs() < 1e-12);
+    for (text, key) in [
+        ("[zoom]\nhfov_deg = [54, nan, 30]\n", "hfov_deg"),
+        ("[zoom]\nhfov_deg = [54, 30, 45]\n", "hfov_deg"),
+        ("[lens]\nk1 = [0.1, 0.1]\n", "k1"),
+        ("[lens]\nk1 = nan\n", "k1"),
+        ("[lens]\nk1 = -1\n", "k1"),
+        (
+            "[lens]\nprincipal_offset_px = [600, 0]\n",
+            "principal_offset_px",
+        ),
+        (
+            "[lens]\nprincipal_offset_px = [[1, 2], [3]]\n",
+            "principal_offset_px",
+        ),
+        ("[site]\nmount_pitch_deg = 20\n", "mount_pitch_deg"),
+        (
+            "[site]\nring_to_vehicle_m = [0, 0, inf]\n",
+            "ring_to_vehicle_m",
+        ),
+        (
+            "[camera]\nurl = \"panasonic://cam\"\nzoom_positions = [1365, 2000, 4095]\n",
+            "zoom_positions",
+        ),
+    ] {
+        let e = parse(text, Path::new("cal.toml")).unwrap_err().to_string();
+        assert!(e.contains(key), "{text:?}: {e}");
+    }
+}

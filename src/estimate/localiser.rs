@@ -7,6 +7,7 @@ use super::particle::{Observation, ParticleFilter, PfParams, SigmaRule};
 use super::range::range_from_size;
 use super::EstimateError;
 use crate::geometry::{self, CameraView, Vec3};
+use crate::lens::{LensModel, Mount};
 use crate::ptz::ZoomTable;
 use crate::types::{Detection, PtzPose};
 use serde::{Deserialize, Serialize};
@@ -90,6 +91,11 @@ pub struct LocaliserParams {
     pub size_sigma_px: f64,
     /// After this long without a measurement the filters start afresh.
     pub reset_after_s: f64,
+    /// The lens beyond the pinhole (principal point, radial distortion): detections are mapped
+    /// to the ideal camera before range and direction.
+    pub lens: LensModel,
+    /// The pan axis' tilt from the vertical: directions are rotated into the level base frame.
+    pub mount: Mount,
 }
 
 /// A low-pass cutoff of `hz` for frames at `rate_hz`: as given while it is below 0.4 of the
@@ -120,6 +126,8 @@ impl LocaliserParams {
             centre_sigma_px: 1.0,
             size_sigma_px: 1.0,
             reset_after_s: 2.0,
+            lens: LensModel::ideal(),
+            mount: Mount::default(),
         }
     }
 }
@@ -290,7 +298,6 @@ impl Localiser {
             .map(|tm| t - tm)
             .unwrap_or(1.0 / self.p.nominal_rate_hz);
         self.last_measurement_t = Some(t);
-        let e = det.ellipse;
         let view = CameraView {
             pan: pose.pan_rad,
             tilt: pose.tilt_rad,
@@ -298,9 +305,25 @@ impl Localiser {
             width: self.p.width_px,
             height: self.p.height_px,
         };
+        let e = self.p.lens.at(pose.zoom_pos).ellipse_to_ideal(
+            &det.ellipse,
+            view.focal(),
+            view.width,
+            view.height,
+        );
         let (az_raw, el_raw) = match self.p.direction {
-            DirectionModel::Rotation => geometry::direction_to_az_el(view.pixel_ray(e.u, e.v)),
-            DirectionModel::Additive => geometry::additive_az_el(&view, e.u, e.v),
+            DirectionModel::Rotation => {
+                geometry::direction_to_az_el(self.p.mount.head_to_level(view.pixel_ray(e.u, e.v)))
+            }
+            DirectionModel::Additive => {
+                let (az, el) = geometry::additive_az_el(&view, e.u, e.v);
+                if self.p.mount.is_level() {
+                    (az, el)
+                } else {
+                    let d = geometry::az_el_to_direction(az, el);
+                    geometry::direction_to_az_el(self.p.mount.head_to_level(d))
+                }
+            }
         };
         let az = geometry::wrap_pi(self.az_lp.step(az_raw, dt_meas));
         let el = self.el_lp.step(el_raw, dt_meas);
@@ -337,7 +360,14 @@ impl Localiser {
         } else {
             self.p.centre_sigma_px
         };
-        let cov = position_covariance(&view, e.u, e.v, d, rho, rho_var, centre_sigma);
+        let cov = if self.p.mount.is_level() {
+            position_covariance(&view, e.u, e.v, d, rho, rho_var, centre_sigma)
+        } else {
+            // The ray's Jacobian is the head's; the covariance turns with the mount.
+            let d_head = self.p.mount.level_to_head(d);
+            let c = position_covariance(&view, e.u, e.v, d_head, rho, rho_var, centre_sigma);
+            geometry::rotate_cov(&self.p.mount.matrix(), &c)
+        };
         Some(Estimate {
             t_s: t,
             position_m,
@@ -429,5 +459,76 @@ mod tests {
                 assert!(across < 0.95 * iso, "off-centre {across} vs {iso}");
             }
         }
+    }
+
+    /// A camera with a shifted principal point, barrel distortion and a tilted mount, its
+    /// detections made by projecting the ring through that camera: the localiser configured with
+    /// the same lens and mount puts the ring within 2 mm (the ring's linearised shape), the one
+    /// that assumes an ideal, level camera is off by centimetres to decimetres.
+    #[test]
+    fn the_lens_and_the_mount_are_taken_out() {
+        use crate::lens::{LensAt, LensModel, Mount};
+        use crate::types::Ellipse;
+        let lens = LensAt {
+            offset_px: [18.0, -11.0],
+            k1: -0.09,
+            k2: 0.0,
+        };
+        let mount = Mount {
+            roll_rad: 0.8f64.to_radians(),
+            pitch_rad: -0.6f64.to_radians(),
+        };
+        let mut p = LocaliserParams::paper(1920.0, 1080.0, 12.5);
+        p.lens = LensModel::uniform(lens);
+        p.mount = mount;
+        let ideal = LocaliserParams::paper(1920.0, 1080.0, 12.5);
+        let mut worst = (0.0f64, f64::INFINITY);
+        for (k, &(pan, tilt, target)) in [
+            (0.1, 0.3, [9.0, 2.0, 5.0]),
+            (-0.5, 0.8, [4.0, -3.0, 9.0]),
+            (0.0, 0.05, [14.0, 0.5, 1.5]),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let pose = PtzPose {
+                pan_rad: pan,
+                tilt_rad: tilt,
+                zoom_state: 0,
+                zoom_pos: 0.0,
+            };
+            let view = CameraView {
+                pan,
+                tilt,
+                hfov: ZoomTable::paper().hfov(0),
+                width: 1920.0,
+                height: 1080.0,
+            };
+            // Through the true camera: the head sees the level point turned by the mount; the
+            // ideal ring (a disc facing the camera) then goes out through the lens.
+            // Eq. (4) read backwards: the size an ideal camera gives a ring at this range.
+            let (iu, iv, _) = view.project(mount.level_to_head(target)).unwrap();
+            let a_ideal = 0.15 * view.focal() / geometry::norm(target);
+            let (f, w, h) = (view.focal(), 1920.0, 1080.0);
+            let (ou, ov) = lens.to_observed_px(iu, iv, f, w, h);
+            // The ideal circle through the forward map's Jacobian at its centre.
+            let fwd = |du: f64, dv: f64| lens.to_observed_px(iu + du, iv + dv, f, w, h);
+            let (pu, pv) = (fwd(0.5, 0.0), fwd(-0.5, 0.0));
+            let (qu, qv) = (fwd(0.0, 0.5), fwd(0.0, -0.5));
+            let jac = [[pu.0 - pv.0, qu.0 - qv.0], [pu.1 - pv.1, qu.1 - qv.1]];
+            let (a, b, phi) = crate::lens::map_ellipse_axes(a_ideal, a_ideal, 0.0, jac);
+            let obs = Ellipse::normalised(ou, ov, a, b, phi);
+            let det = Detection::fitted(obs, 1.0);
+            let mut with = Localiser::new(p.clone(), RangeFilter::None, 1).unwrap();
+            let mut without = Localiser::new(ideal.clone(), RangeFilter::None, 1).unwrap();
+            let t = k as f64;
+            let e1 = with.update(t, &pose, Some(&det)).unwrap();
+            let e0 = without.update(t, &pose, Some(&det)).unwrap();
+            let err = |e: &Estimate| geometry::norm(geometry::sub(e.position_m, target));
+            worst.0 = worst.0.max(err(&e1));
+            worst.1 = worst.1.min(err(&e0));
+        }
+        assert!(worst.0 < 0.002, "configured: {} m", worst.0);
+        assert!(worst.1 > 0.05, "ideal: {} m", worst.1);
     }
 }

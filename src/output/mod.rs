@@ -154,34 +154,20 @@ pub fn lock_name(mode: Mode) -> &'static str {
 
 /// Camera base (x forward, y left, z up) → the site's local frame (x north/forward, y east/right,
 /// z down): a rotation by the heading about the vertical, y and z flipped, then the camera's
-/// position. Returns the rotation too (for the covariance).
+/// position, and the vehicle's reference point from the ring (`ring_to_vehicle_m`). Returns the
+/// rotation too (for the covariance).
 pub fn to_local(site: &SiteConfig, p: [f64; 3]) -> ([f64; 3], [[f64; 3]; 3]) {
     let (s, c) = site.heading_rad.sin_cos();
     // Columns: where the base frame's x, y (left), z (up) point in north-east-down.
     let r = [[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]];
     let mut out = site.camera_ned_m;
     for (i, o) in out.iter_mut().enumerate() {
-        *o += r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2];
+        *o += r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2] + site.ring_to_vehicle_m[i];
     }
     (out, r)
 }
 
-/// R·C·Rᵀ.
-pub fn rotate_cov(r: &[[f64; 3]; 3], c: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
-    let mut rc = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            rc[i][j] = (0..3).map(|k| r[i][k] * c[k][j]).sum();
-        }
-    }
-    let mut out = [[0.0; 3]; 3];
-    for i in 0..3 {
-        for j in 0..3 {
-            out[i][j] = (0..3).map(|k| rc[i][k] * r[j][k]).sum();
-        }
-    }
-    out
-}
+pub use crate::geometry::rotate_cov;
 
 /// Quality 1–100: the detection's confidence, halved where ρ's standard deviation reaches 5 % of ρ.
 pub fn quality(score: f64, rho_m: f64, rho_var_m2: f64) -> u8 {
@@ -312,6 +298,8 @@ mod tests {
             frame: LocalFrame::LocalNed,
             heading_rad: h_deg.to_radians(),
             camera_ned_m: [1.0, 2.0, -1.5],
+            mount: crate::lens::Mount::default(),
+            ring_to_vehicle_m: [0.0; 3],
         }
     }
 

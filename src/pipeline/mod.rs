@@ -77,6 +77,8 @@ pub fn localiser_params(cfg: &Config, width: u32, height: u32, fps: f64) -> Loca
     lp.lambda = cfg.filter.lambda_m_per_rad;
     lp.sigma_min = cfg.filter.sigma_min_m;
     lp.pf.n = cfg.filter.particles;
+    lp.lens = cfg.lens.clone();
+    lp.mount = cfg.site.mount;
     lp
 }
 
