@@ -8,9 +8,11 @@
 //! r = |x|. The ideal pixel of the rest of the geometry is then w/2 + f·x: the principal point's
 //! offset from the image centre is taken out with the distortion.
 //!
-//! Mount: the pan axis is the head frame's z; the level base frame (the one the outputs and the
-//! site use) is reached by rolling the head frame about x (positive lifts y, the left side) and
-//! pitching it about y (positive lifts x, forward, as a positive tilt does).
+//! Mount: the pan axis is the head frame's z and its pan reading's zero its x. The level base
+//! frame (the one the outputs and the site use) is reached by turning the head frame about its z
+//! by the yaw (the pan zero's azimuth in the base frame, positive left), then rolling it about x
+//! (positive lifts y, the left side) and pitching it about y (positive lifts x, forward, as a
+//! positive tilt does).
 
 use crate::geometry::{self, Vec3};
 use crate::types::Ellipse;
@@ -220,23 +222,28 @@ pub fn min_radial_slope(k1: f64, k2: f64, r_max: f64) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// The pan axis' tilt from the vertical: roll about the head's x and pitch about its y.
+/// The head's orientation in the level base frame: the pan zero's azimuth (yaw), and the pan
+/// axis' tilt from the vertical (roll about the head's x, pitch about its y).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Mount {
     pub roll_rad: f64,
     pub pitch_rad: f64,
+    pub yaw_rad: f64,
 }
 
 impl Mount {
+    /// A level head whose pan zero is the base frame's x.
     pub fn is_level(&self) -> bool {
-        self.roll_rad == 0.0 && self.pitch_rad == 0.0
+        self.roll_rad == 0.0 && self.pitch_rad == 0.0 && self.yaw_rad == 0.0
     }
 
-    /// Head frame → level base frame: R_y(−pitch)·R_x(roll)·p.
+    /// Head frame → level base frame: R_y(−pitch)·R_x(roll)·R_z(yaw)·p.
     pub fn head_to_level(&self, p: Vec3) -> Vec3 {
         if self.is_level() {
             return p;
         }
+        let (sy, cy) = self.yaw_rad.sin_cos();
+        let p = [cy * p[0] - sy * p[1], sy * p[0] + cy * p[1], p[2]];
         let (sr, cr) = self.roll_rad.sin_cos();
         let y1 = cr * p[1] - sr * p[2];
         let z1 = sr * p[1] + cr * p[2];
@@ -255,7 +262,9 @@ impl Mount {
         let z1 = -sp * p[0] + cp * p[2];
         let y1 = p[1];
         let (sr, cr) = self.roll_rad.sin_cos();
-        [x1, cr * y1 + sr * z1, -sr * y1 + cr * z1]
+        let q = [x1, cr * y1 + sr * z1, -sr * y1 + cr * z1];
+        let (sy, cy) = self.yaw_rad.sin_cos();
+        [cy * q[0] + sy * q[1], -sy * q[0] + cy * q[1], q[2]]
     }
 
     /// The head → level rotation as a matrix (for covariances).
@@ -348,21 +357,28 @@ mod tests {
     #[test]
     fn the_mount_rotates_as_documented() {
         let m = Mount {
-            roll_rad: 0.0,
             pitch_rad: 2f64.to_radians(),
+            ..Mount::default()
         };
         // A positive pitch lifts the head's forward axis.
         let x = m.head_to_level([1.0, 0.0, 0.0]);
         assert!((x[2] - 2f64.to_radians().sin()).abs() < 1e-12);
         let r = Mount {
             roll_rad: 1f64.to_radians(),
-            pitch_rad: 0.0,
+            ..Mount::default()
         };
+        // A positive yaw turns the pan zero to the left.
+        let y = Mount {
+            yaw_rad: 0.1,
+            ..Mount::default()
+        };
+        assert!((y.head_to_level([1.0, 0.0, 0.0])[1] - 0.1f64.sin()).abs() < 1e-12);
         // A positive roll lifts the head's left axis.
         assert!(r.head_to_level([0.0, 1.0, 0.0])[2] > 0.0);
         let both = Mount {
             roll_rad: 0.7f64.to_radians(),
             pitch_rad: -0.4f64.to_radians(),
+            yaw_rad: 1.5f64.to_radians(),
         };
         let p = [3.0, -2.0, 5.0];
         let back = both.level_to_head(both.head_to_level(p));

@@ -16,6 +16,7 @@ pub mod pipeline;
 pub mod ptz;
 pub mod service;
 pub mod sim;
+pub mod survey;
 pub mod synth;
 pub mod types;
 

@@ -8,7 +8,7 @@
 mod cli;
 
 use clap::{Parser, Subcommand};
-use cli::{bench, camera, detect, service, sim, synth};
+use cli::{bench, camera, detect, service, sim, survey, synth};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -48,6 +48,9 @@ enum Command {
     /// the mean RGB of vertical bars (colour bars from a generator show wrong colours at once);
     /// exits 1 when a frame or an asked-for test did not come (needs the `v4l2` build feature).
     CaptureCheck(service::CaptureCheckArgs),
+    /// Solve the camera's position, heading and mount level from the ring held at surveyed points
+    /// (a points CSV and the trajectory log of that time); prints the [site] keys.
+    Survey(survey::SurveyArgs),
 }
 
 fn main() -> ExitCode {
@@ -63,5 +66,6 @@ fn main() -> ExitCode {
         Command::Run(a) => service::run_service(a, started),
         Command::CheckConfig(a) => service::check_config(a),
         Command::CaptureCheck(a) => service::capture_check(a),
+        Command::Survey(a) => survey::survey(a),
     }
 }

@@ -6,7 +6,7 @@ use util::*;
 
 #[test]
 fn help_on_every_command() {
-    let commands: [&[&str]; 14] = [
+    let commands: [&[&str]; 15] = [
         &[],
         &["sim"],
         &["detect"],
@@ -21,6 +21,7 @@ fn help_on_every_command() {
         &["run"],
         &["check-config"],
         &["capture-check"],
+        &["survey"],
     ];
     for command in commands {
         let args: Vec<&str> = command.iter().copied().chain(["--help"]).collect();
@@ -392,4 +393,117 @@ fn a_decompression_bomb_costs_no_memory() {
         rss_bomb - rss_small < 32.0,
         "peak RSS {rss_bomb:.0} MiB against {rss_small:.0} MiB"
     );
+}
+
+/// `ptzloc survey` on a log of exact observations: a camera 1.5 m up at (2, −3), its pan zero at
+/// heading 30°, its pan axis rolled 0.6° and pitched −0.4°, seen through five points around it
+/// (12–20 m, low and high): the [site] keys come back within 1 mm and 0.001°. Bad input exits 65
+/// naming the line, a missing log 66.
+#[test]
+fn survey_solves_the_site_from_a_log_and_names_bad_input() {
+    use ptzloc::geometry::{az_el_to_direction, direction_to_az_el, norm, sub};
+    let dir = TempDir::new("cli-survey");
+    let camera = [2.0, -3.0, -1.5];
+    let heading = 30f64.to_radians();
+    let mount = ptzloc::lens::Mount {
+        roll_rad: 0.6f64.to_radians(),
+        pitch_rad: -0.4f64.to_radians(),
+        yaw_rad: 0.0,
+    };
+    let (s, c) = heading.sin_cos();
+    let mut points = String::from("name,n_m,e_m,d_m,t_from_s,t_to_s\n");
+    let mut log = String::new();
+    for (k, (az, el, rho)) in [
+        (-2.4f64, 0.1f64, 14.0),
+        (-1.2, 0.7, 18.0),
+        (0.1, 0.05, 12.0),
+        (1.3, 0.6, 20.0),
+        (2.5, 0.12, 16.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        // The ring in the level base frame, then north-east-down.
+        let d_head = az_el_to_direction(*az, *el);
+        let b = mount.head_to_level(d_head);
+        let p = [
+            camera[0] + rho * (c * b[0] + s * b[1]),
+            camera[1] + rho * (s * b[0] - c * b[1]),
+            camera[2] - rho * b[2],
+        ];
+        points.push_str(&format!(
+            "p{k},{},{},{},{},{}\n",
+            p[0],
+            p[1],
+            p[2],
+            10.0 * k as f64,
+            10.0 * k as f64 + 2.0
+        ));
+        // The log was made with a level mount configured: it holds the head's own direction.
+        let (laz, lel) = direction_to_az_el(d_head);
+        for j in 0..5 {
+            let t = 10.0 * k as f64 + 0.5 * j as f64;
+            log.push_str(&format!(
+                "{{\"t_mono_s\":{t},\"t_utc\":\"2026-01-01T00:00:00Z\",\"time_usec\":0,\"frame_index\":{j},\"lock\":\"locked\",\
+                 \"x_m\":0,\"y_m\":0,\"z_m\":0,\"covariance_m2\":[[0,0,0],[0,0,0],[0,0,0]],\
+                 \"local\":{{\"frame\":\"local_ned\",\"n_m\":0,\"e_m\":0,\"d_m\":0,\"covariance_m2\":[[0,0,0],[0,0,0],[0,0,0]]}},\
+                 \"rho_m\":{rho},\"rho_var_m2\":0.01,\"azimuth_rad\":{laz},\"elevation_rad\":{lel},\"pan_rad\":0,\"tilt_rad\":0,\
+                 \"zoom_state\":0,\"hfov_rad\":0.9,\"score\":1,\"reset_counter\":0,\"quality\":90}}\n"
+            ));
+        }
+    }
+    let pts = dir.file("points.csv", &points);
+    let lg = dir.file("log.jsonl", &log);
+    let out = dir.path().join("site.toml");
+    let o = ptzloc(&[
+        "survey",
+        "--points",
+        pts.to_str().unwrap(),
+        "--log",
+        lg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    let got: Vec<f64> = v["camera_ned_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(norm(sub([got[0], got[1], got[2]], camera)) < 1e-3, "{v}");
+    for (key, want) in [
+        ("heading_deg", 30.0),
+        ("mount_roll_deg", 0.6),
+        ("mount_pitch_deg", -0.4),
+    ] {
+        assert!((v[key].as_f64().unwrap() - want).abs() < 1e-3, "{key}: {v}");
+    }
+    // The fragment is configuration `run` accepts.
+    let fragment = std::fs::read_to_string(&out).unwrap();
+    let cfg = ptzloc::config::parse(&fragment, &out).unwrap();
+    assert!((cfg.site.heading_rad.to_degrees() - 30.0).abs() < 1e-3);
+    let bad = dir.file(
+        "bad.csv",
+        "name,n_m,e_m,d_m,t_from_s,t_to_s\np0,1,2,x,0,1\n",
+    );
+    let o = ptzloc(&[
+        "survey",
+        "--points",
+        bad.to_str().unwrap(),
+        "--log",
+        lg.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(65), "{}", stderr(&o));
+    assert!(stderr(&o).contains("line 2"), "{}", stderr(&o));
+    let o = ptzloc(&[
+        "survey",
+        "--points",
+        pts.to_str().unwrap(),
+        "--log",
+        "/nonexistent.jsonl",
+    ]);
+    assert_eq!(o.status.code(), Some(66), "{}", stderr(&o));
 }

@@ -199,3 +199,47 @@ fn a_wrong_video_latency_costs_accuracy() {
         "{matched} vs {off}"
     );
 }
+
+/// `--camera-error`: the simulator's camera differs from the configured one as a real one does
+/// (drawn from seed 1: HFOV 0.4–3.6 % off per state, principal point (8, 5) px, k1 −0.035, mount
+/// within 0.3°, pan zero 0.9°, video latency 155 ms). With the configuration's default camera the
+/// error grows; configured with the true camera (`--camera-known`) it is back near a perfect
+/// camera's. Measured on these 200 frames: 3D median 0.375 m with the default camera configured,
+/// 0.210 m with the true one; bounds: uncalibrated at least 0.1 m and 1.5× worse, known under the
+/// short run's 0.6 m bound.
+#[test]
+fn a_camera_that_is_not_the_configured_one_costs_accuracy_until_configured() {
+    use ptzloc::sim::truth::CameraTruth;
+    let s = Scenario::builtin("s-path", 1).unwrap();
+    let base = SimOptions {
+        frames: Some(200),
+        seed: 1,
+        detector: DetectorChoice::Traditional,
+        ..SimOptions::default()
+    };
+    let truth = CameraTruth::draw(&base.config, 1);
+    let median = |known: bool| {
+        let mut o = base.clone();
+        o.camera_truth = Some(truth.clone());
+        if known {
+            truth.apply_to(&mut o.config);
+        }
+        let r = Report::from_run(&runner::run(&s, &o, |_, _| {}).unwrap());
+        assert!(
+            r.camera_lines
+                .iter()
+                .any(|l| l.contains("--camera-error 1")),
+            "{:?}",
+            r.camera_lines
+        );
+        let apf = r.rows.iter().find(|row| row.name == "APF |φ|·ecc").unwrap();
+        apf.err3d_median_m.unwrap()
+    };
+    let (default, known) = (median(false), median(true));
+    eprintln!("3D median: {default:.3} m with the default camera configured, {known:.3} m with the true one");
+    assert!(known < 0.6, "{known}");
+    assert!(
+        default > 1.5 * known && default > known + 0.1,
+        "{default} vs {known}"
+    );
+}

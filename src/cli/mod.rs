@@ -6,6 +6,7 @@ pub mod camera;
 pub mod detect;
 pub mod service;
 pub mod sim;
+pub mod survey;
 pub mod synth;
 
 use clap::ValueEnum;

@@ -72,6 +72,21 @@ pub(crate) struct SimArgs {
     /// Make the camera answer nothing from START to END seconds of simulated time (fault run).
     #[arg(long, value_name = "START,END", value_parser = parse_outage)]
     ptz_outage: Option<(f64, f64)>,
+    /// Give the simulator a camera that is not the configured one, drawn from SEED as real ones
+    /// differ: HFOV per state ±4 %, zoom positions off the even spread, k1 ±0.1, principal point
+    /// ±20 px, mount roll/pitch ±1°, pan zero ±2°, video latency 60–200 ms. The pipeline keeps
+    /// the configuration: the report says which camera was true and what the difference cost
+    /// (over `[sim.camera_truth]`, which fixes such a camera in the configuration).
+    #[arg(long, value_name = "SEED")]
+    camera_error: Option<u64>,
+    /// With --camera-error or [sim.camera_truth]: configure the pipeline with the true camera
+    /// (what a perfect calibration and survey give), for the side-by-side figure.
+    #[arg(long, conflicts_with = "camera_calibrated")]
+    camera_known: bool,
+    /// As --camera-known but the mount left as configured (a perfect calibration before the
+    /// site survey): the run to survey from.
+    #[arg(long)]
+    camera_calibrated: bool,
     /// No progress on stderr.
     #[arg(long, short)]
     quiet: bool,
@@ -138,6 +153,23 @@ pub(crate) fn sim(a: SimArgs) -> ExitCode {
         (None, Some(_)) => cfg.filter.kind,
         (None, None) => RangeFilter::ApfEccentric,
     };
+    let camera_truth = match (a.camera_error, &cfg.sim_camera_truth) {
+        (Some(seed), _) => Some(ptzloc::sim::truth::CameraTruth::draw(&cfg, seed)),
+        (None, Some(spec)) => Some(ptzloc::sim::truth::CameraTruth::from_spec(&cfg, spec)),
+        (None, None) => None,
+    };
+    if a.camera_known || a.camera_calibrated {
+        match &camera_truth {
+            Some(t) if a.camera_known => t.apply_to(&mut cfg),
+            Some(t) => t.apply_calibration_to(&mut cfg),
+            None => {
+                return fail(
+                    EXIT_USAGE,
+                    "--camera-known and --camera-calibrated need --camera-error SEED or a [sim.camera_truth] table",
+                )
+            }
+        }
+    }
     let defaults = SimOptions::default();
     let (width, height) = applied.size.unwrap_or((defaults.width, defaults.height));
     let opts = SimOptions {
@@ -157,6 +189,7 @@ pub(crate) fn sim(a: SimArgs) -> ExitCode {
         },
         ptz_outage_s: a.ptz_outage.or(applied.ptz_outage_s),
         marker_hidden_s: applied.marker_hidden_s,
+        camera_truth,
         config: cfg,
         ..defaults
     };

@@ -145,6 +145,11 @@ pub struct CameraConfig {
     pub zoom_positions: Option<Vec<u32>>,
     /// Focus, iris and white balance sent before the first steering command (`[camera.setup]`).
     pub setup: crate::ptz::setup::CameraSetup,
+    /// Where the head may point, our radians (None: the protocol's count range).
+    pub pan_limits_rad: Option<(f64, f64)>,
+    pub tilt_limits_rad: Option<(f64, f64)>,
+    /// `[camera.protocol]`: the camera model's units over the protocol's defaults.
+    pub protocol: Option<crate::ptz::scale::ScaleKeys>,
 }
 
 impl CameraConfig {
@@ -269,6 +274,29 @@ pub struct ServiceConfig {
     pub state_dir: PathBuf,
 }
 
+/// `[sim.camera_truth]`: the simulator's true camera where it differs from the configured one
+/// (read by `ptzloc sim`; each key left out is the configured value).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraTruthSpec {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hfov_deg: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub principal_offset_px: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub k1: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub k2: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mount_roll_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mount_pitch_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mount_yaw_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub video_latency_s: Option<f64>,
+}
+
 /// The validated configuration.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Config {
@@ -286,6 +314,8 @@ pub struct Config {
     pub output: OutputConfig,
     pub status: Option<StatusConfig>,
     pub service: ServiceConfig,
+    /// `[sim.camera_truth]` (only `ptzloc sim` reads it).
+    pub sim_camera_truth: Option<CameraTruthSpec>,
 }
 
 impl Default for Config {

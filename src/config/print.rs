@@ -49,6 +49,7 @@ impl From<&Config> for RawConfig {
                 camera_ned_m: Some(c.site.camera_ned_m),
                 mount_roll_deg: Some(c.site.mount.roll_rad.to_degrees()),
                 mount_pitch_deg: Some(c.site.mount.pitch_rad.to_degrees()),
+                mount_yaw_deg: Some(c.site.mount.yaw_rad.to_degrees()),
                 ring_to_vehicle_m: Some(c.site.ring_to_vehicle_m),
             },
             output: output(&c.output),
@@ -65,6 +66,9 @@ impl From<&Config> for RawConfig {
                 behind_skip_fraction: Some(c.service.behind_skip_fraction),
                 record_min_free_mb: Some(c.service.record_min_free_mb),
                 state_dir: Some(c.service.state_dir.clone()),
+            },
+            sim: RawSim {
+                camera_truth: c.sim_camera_truth.clone(),
             },
         }
     }
@@ -165,6 +169,13 @@ fn camera(c: &CameraConfig) -> RawCamera {
             .as_ref()
             .map(|p| p.iter().map(|&v| v as i64).collect()),
         setup: Some(setup(&c.setup)),
+        pan_limits_deg: c
+            .pan_limits_rad
+            .map(|(a, b)| [a.to_degrees(), b.to_degrees()]),
+        tilt_limits_deg: c
+            .tilt_limits_rad
+            .map(|(a, b)| [a.to_degrees(), b.to_degrees()]),
+        protocol: c.protocol.as_ref().map(RawProtocol::from_keys),
     }
 }
 

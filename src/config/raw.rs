@@ -34,6 +34,67 @@ pub struct RawConfig {
     pub status: Option<RawStatus>,
     #[serde(default)]
     pub service: RawService,
+    #[serde(default)]
+    pub sim: RawSim,
+}
+
+#[derive(Debug, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSim {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera_truth: Option<CameraTruthSpec>,
+}
+
+impl RawSim {
+    fn validate(self, zoom: &ZoomTable) -> Result<Option<CameraTruthSpec>, Invalid> {
+        let Some(t) = self.camera_truth else {
+            return Ok(None);
+        };
+        const S: &str = "sim.camera_truth";
+        if let Some(h) = &t.hfov_deg {
+            let n = zoom.hfov_rad.len();
+            let ok = h.len() == n
+                && h.iter().all(|d| d.is_finite() && *d > 0.5 && *d < 170.0)
+                && h.windows(2).all(|w| w[1] < w[0]);
+            if !ok {
+                return Err(Invalid::new(
+                    S,
+                    "hfov_deg",
+                    format!("{h:?}"),
+                    format!("{n} angles between 0.5 and 170° (one per [zoom] state), each narrower than the one before"),
+                ));
+            }
+        }
+        if let Some(o) = t.principal_offset_px {
+            if o.iter().any(|v| !v.is_finite() || v.abs() > 200.0) {
+                return Err(Invalid::new(
+                    S,
+                    "principal_offset_px",
+                    format!("{o:?}"),
+                    "two offsets of -200 to 200 px",
+                ));
+            }
+        }
+        let opt = |key: &'static str, v: Option<f64>, lim: f64, allowed: &'static str| match v {
+            Some(x) => range(S, key, x, |x| x.abs() <= lim, allowed).map(|_| ()),
+            None => Ok(()),
+        };
+        opt("k1", t.k1, 0.5, "-0.5 to 0.5")?;
+        opt("k2", t.k2, 0.5, "-0.5 to 0.5")?;
+        opt("mount_roll_deg", t.mount_roll_deg, 10.0, "-10 to 10°")?;
+        opt("mount_pitch_deg", t.mount_pitch_deg, 10.0, "-10 to 10°")?;
+        opt("mount_yaw_deg", t.mount_yaw_deg, 30.0, "-30 to 30°")?;
+        if let Some(l) = t.video_latency_s {
+            range(
+                S,
+                "video_latency_s",
+                l,
+                |v| (0.0..=1.0).contains(&v),
+                "0 to 1 s",
+            )?;
+        }
+        Ok(Some(t))
+    }
 }
 
 #[derive(Debug, Default, Deserialize, Serialize)]
@@ -108,9 +169,205 @@ pub struct RawCamera {
     pub zoom_positions: Option<Vec<i64>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub setup: Option<RawSetup>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_limits_deg: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_limits_deg: Option<[f64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<RawProtocol>,
 }
 
 /// `[camera.setup]`: focus and iris take a word or a number, so they are read as TOML values.
+/// `[camera.protocol]`: the camera model's units, as its protocol document gives them.
+#[derive(Debug, Default, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawProtocol {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_centre: Option<i64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_counts_per_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_counts: Option<[i64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_counts_grow: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_speed_deg_s: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_speed_codes: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_speed_max_deg_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pan_speed_exponent: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_centre: Option<i64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_counts_per_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_counts: Option<[i64; 2]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_counts_grow: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_speed_deg_s: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_speed_codes: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_speed_max_deg_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tilt_speed_exponent: Option<f64>,
+}
+
+impl RawProtocol {
+    fn validate(self) -> Result<crate::ptz::scale::ScaleKeys, Invalid> {
+        use crate::ptz::scale::{AxisKeys, ScaleKeys};
+        const S: &str = "camera.protocol";
+        #[allow(clippy::too_many_arguments)]
+        fn axis(
+            names: [&'static str; 8],
+            words: [&'static str; 2],
+            centre: Option<i64>,
+            per_deg: Option<f64>,
+            counts: Option<[i64; 2]>,
+            grow: Option<String>,
+            table: Option<Vec<f64>>,
+            codes: Option<u32>,
+            max: Option<f64>,
+            exponent: Option<f64>,
+        ) -> Result<AxisKeys, Invalid> {
+            let opt = |key: &'static str, v: Option<f64>, ok: fn(f64) -> bool, allowed| match v {
+                Some(x) => range(S, key, x, ok, allowed).map(Some),
+                None => Ok(None),
+            };
+            let counts_per_deg = opt(
+                names[1],
+                per_deg,
+                |v| v > 0.1 && v <= 1e5,
+                "above 0.1 and at most 100000 counts per degree",
+            )?;
+            if let Some([lo, hi]) = counts {
+                if lo >= hi || centre.is_some_and(|c| c < lo || c > hi) {
+                    return Err(Invalid::new(
+                        S,
+                        names[2],
+                        format!("[{lo}, {hi}]"),
+                        "[min, max] counts, min below max, the centre between them",
+                    ));
+                }
+            }
+            let grow_positive = match grow.as_deref() {
+                None => None,
+                Some(w) if w == words[0] => Some(true),
+                Some(w) if w == words[1] => Some(false),
+                Some(w) => {
+                    return Err(Invalid::new(
+                        S,
+                        names[3],
+                        w,
+                        format!("\"{}\" or \"{}\"", words[0], words[1]),
+                    ))
+                }
+            };
+            if let Some(t) = &table {
+                let ok = !t.is_empty()
+                    && t.len() <= 255
+                    && t.iter().all(|v| v.is_finite() && *v > 0.0 && *v <= 1000.0)
+                    && t.windows(2).all(|w| w[1] > w[0]);
+                if !ok {
+                    return Err(Invalid::new(S, names[4], format!("{t:?}"), "1 to 255 speeds in °/s (code 1 first), each above the one before, at most 1000"));
+                }
+            }
+            if let Some(n) = codes {
+                if !(1..=255).contains(&n) {
+                    return Err(Invalid::new(S, names[5], n, "1 to 255 speed codes"));
+                }
+            }
+            Ok(AxisKeys {
+                centre,
+                counts_per_deg,
+                counts,
+                grow_positive,
+                speed_deg_s: table,
+                speed_codes: codes,
+                speed_max_deg_s: opt(
+                    names[6],
+                    max,
+                    |v| v > 0.0 && v <= 1000.0,
+                    "above 0 and at most 1000 °/s",
+                )?,
+                speed_exponent: opt(names[7], exponent, |v| (0.2..=5.0).contains(&v), "0.2 to 5")?,
+            })
+        }
+        let p = self;
+        Ok(ScaleKeys {
+            pan: axis(
+                [
+                    "pan_centre",
+                    "pan_counts_per_deg",
+                    "pan_counts",
+                    "pan_counts_grow",
+                    "pan_speed_deg_s",
+                    "pan_speed_codes",
+                    "pan_speed_max_deg_s",
+                    "pan_speed_exponent",
+                ],
+                ["left", "right"],
+                p.pan_centre,
+                p.pan_counts_per_deg,
+                p.pan_counts,
+                p.pan_counts_grow,
+                p.pan_speed_deg_s,
+                p.pan_speed_codes,
+                p.pan_speed_max_deg_s,
+                p.pan_speed_exponent,
+            )?,
+            tilt: axis(
+                [
+                    "tilt_centre",
+                    "tilt_counts_per_deg",
+                    "tilt_counts",
+                    "tilt_counts_grow",
+                    "tilt_speed_deg_s",
+                    "tilt_speed_codes",
+                    "tilt_speed_max_deg_s",
+                    "tilt_speed_exponent",
+                ],
+                ["up", "down"],
+                p.tilt_centre,
+                p.tilt_counts_per_deg,
+                p.tilt_counts,
+                p.tilt_counts_grow,
+                p.tilt_speed_deg_s,
+                p.tilt_speed_codes,
+                p.tilt_speed_max_deg_s,
+                p.tilt_speed_exponent,
+            )?,
+        })
+    }
+
+    /// The keys as the file writes them (`check-config`).
+    pub fn from_keys(k: &crate::ptz::scale::ScaleKeys) -> Self {
+        let word =
+            |g: Option<bool>, w: [&str; 2]| g.map(|g| (if g { w[0] } else { w[1] }).to_string());
+        RawProtocol {
+            pan_centre: k.pan.centre,
+            pan_counts_per_deg: k.pan.counts_per_deg,
+            pan_counts: k.pan.counts,
+            pan_counts_grow: word(k.pan.grow_positive, ["left", "right"]),
+            pan_speed_deg_s: k.pan.speed_deg_s.clone(),
+            pan_speed_codes: k.pan.speed_codes,
+            pan_speed_max_deg_s: k.pan.speed_max_deg_s,
+            pan_speed_exponent: k.pan.speed_exponent,
+            tilt_centre: k.tilt.centre,
+            tilt_counts_per_deg: k.tilt.counts_per_deg,
+            tilt_counts: k.tilt.counts,
+            tilt_counts_grow: word(k.tilt.grow_positive, ["up", "down"]),
+            tilt_speed_deg_s: k.tilt.speed_deg_s.clone(),
+            tilt_speed_codes: k.tilt.speed_codes,
+            tilt_speed_max_deg_s: k.tilt.speed_max_deg_s,
+            tilt_speed_exponent: k.tilt.speed_exponent,
+        }
+    }
+}
+
 #[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawSetup {
@@ -271,6 +528,8 @@ pub struct RawSite {
     pub mount_roll_deg: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub mount_pitch_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mount_yaw_deg: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ring_to_vehicle_m: Option<[f64; 3]>,
 }
@@ -596,6 +855,7 @@ impl RawConfig {
             None => None,
             Some(s) => Some(s.validate()?),
         };
+        let sim_camera_truth = self.sim.validate(&zoom)?;
         Ok(Config {
             source,
             camera,
@@ -610,8 +870,28 @@ impl RawConfig {
             output,
             status,
             service,
+            sim_camera_truth,
         })
     }
+}
+
+/// A `[min, max]` pair of degrees within `bounds`, as radians.
+fn limits(
+    key: &'static str,
+    v: Option<[f64; 2]>,
+    bounds: (f64, f64),
+) -> Result<Option<(f64, f64)>, Invalid> {
+    let Some([lo, hi]) = v else { return Ok(None) };
+    let inside = |x: f64| x.is_finite() && (bounds.0..=bounds.1).contains(&x);
+    if !(inside(lo) && inside(hi) && lo < hi) {
+        return Err(Invalid::new(
+            "camera",
+            key,
+            format!("[{lo}, {hi}]"),
+            format!("[min, max] degrees in our signs (pan left, tilt up positive), min below max, within {} to {}", bounds.0, bounds.1),
+        ));
+    }
+    Ok(Some((lo.to_radians(), hi.to_radians())))
 }
 
 impl RawCamera {
@@ -741,6 +1021,9 @@ impl RawCamera {
                 "0 to 1 s",
             )?,
             setup: c.setup.unwrap_or_default().validate()?,
+            pan_limits_rad: limits("pan_limits_deg", c.pan_limits_deg, (-360.0, 360.0))?,
+            tilt_limits_rad: limits("tilt_limits_deg", c.tilt_limits_deg, (-90.0, 90.0))?,
+            protocol: c.protocol.map(RawProtocol::validate).transpose()?,
         };
         Ok(camera)
     }
@@ -1007,19 +1290,13 @@ impl RawSite {
                 "three finite numbers in metres",
             ));
         }
-        let level = |key: &'static str, v: Option<f64>| {
-            range(
-                "site",
-                key,
-                v.unwrap_or(0.0),
-                |v| (-10.0..=10.0).contains(&v),
-                "-10 to 10°",
-            )
-            .map(f64::to_radians)
+        let level = |key: &'static str, v: Option<f64>, lim: f64, allowed: &'static str| {
+            range("site", key, v.unwrap_or(0.0), |v| v.abs() <= lim, allowed).map(f64::to_radians)
         };
         let mount = crate::lens::Mount {
-            roll_rad: level("mount_roll_deg", st.mount_roll_deg)?,
-            pitch_rad: level("mount_pitch_deg", st.mount_pitch_deg)?,
+            roll_rad: level("mount_roll_deg", st.mount_roll_deg, 10.0, "-10 to 10°")?,
+            pitch_rad: level("mount_pitch_deg", st.mount_pitch_deg, 10.0, "-10 to 10°")?,
+            yaw_rad: level("mount_yaw_deg", st.mount_yaw_deg, 180.0, "-180 to 180°")?,
         };
         let arm = st.ring_to_vehicle_m.unwrap_or([0.0; 3]);
         if arm.iter().any(|v| !v.is_finite() || v.abs() > 10.0) {

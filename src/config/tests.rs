@@ -384,3 +384,49 @@ fn lens_and_mount_keys_are_read_and_a_bad_calibration_is_named() {
         assert!(e.contains(key), "{text:?}: {e}");
     }
 }
+
+#[test]
+fn the_protocol_units_and_the_limits_are_keys() {
+    let text = "[camera]\nurl = \"visca-udp://cam\"\npan_limits_deg = [-90, 120]\n\
+                [camera.protocol]\npan_counts_per_deg = 14.4\npan_counts = [-2448, 2448]\n\
+                pan_centre = 0\npan_counts_grow = \"left\"\ntilt_speed_deg_s = [0.5, 1, 4, 16]\n";
+    let c = parse(text, Path::new("p.toml")).unwrap();
+    let k = c.camera.protocol.clone().unwrap();
+    assert_eq!(k.pan.counts, Some([-2448, 2448]));
+    assert_eq!(k.pan.grow_positive, Some(true));
+    let mut s = crate::ptz::scale::ProtocolScale::visca_sony(8);
+    k.apply(&mut s);
+    assert_eq!(s.pan.to_counts(10f64.to_radians()), 144);
+    assert_eq!(s.tilt_speed.max_level, 4);
+    let (lo, hi) = c.camera.pan_limits_rad.unwrap();
+    assert!((lo + 90f64.to_radians()).abs() < 1e-12 && (hi - 120f64.to_radians()).abs() < 1e-12);
+    let back = parse(
+        &super::print::to_input_toml(&c).unwrap(),
+        Path::new("p.toml"),
+    )
+    .unwrap();
+    assert_eq!(back.camera.protocol, c.camera.protocol);
+    for (extra, key) in [
+        ("[camera]\ntilt_limits_deg = [20, 10]\n", "tilt_limits_deg"),
+        (
+            "[camera.protocol]\npan_speed_deg_s = [1, 1]\n",
+            "pan_speed_deg_s",
+        ),
+        (
+            "[camera.protocol]\ntilt_counts_grow = \"left\"\n",
+            "tilt_counts_grow",
+        ),
+        ("[camera.protocol]\npan_counts = [5, 1]\n", "pan_counts"),
+        (
+            "[camera.protocol]\npan_counts_per_deg = nan\n",
+            "pan_counts_per_deg",
+        ),
+        (
+            "[camera.protocol]\ntilt_speed_exponent = 9\n",
+            "tilt_speed_exponent",
+        ),
+    ] {
+        let e = parse(extra, Path::new("p.toml")).unwrap_err().to_string();
+        assert!(e.contains(key), "{extra:?}: {e}");
+    }
+}

@@ -94,7 +94,7 @@ pub struct LocaliserParams {
     /// The lens beyond the pinhole (principal point, radial distortion): detections are mapped
     /// to the ideal camera before range and direction.
     pub lens: LensModel,
-    /// The pan axis' tilt from the vertical: directions are rotated into the level base frame.
+    /// The head's pan zero and the pan axis' tilt: directions are rotated into the level base frame.
     pub mount: Mount,
 }
 
@@ -477,6 +477,7 @@ mod tests {
         let mount = Mount {
             roll_rad: 0.8f64.to_radians(),
             pitch_rad: -0.6f64.to_radians(),
+            yaw_rad: 1.2f64.to_radians(),
         };
         let mut p = LocaliserParams::paper(1920.0, 1080.0, 12.5);
         p.lens = LensModel::uniform(lens);

@@ -35,6 +35,25 @@ impl Default for Limits {
     }
 }
 
+impl Limits {
+    /// These limits narrowed to the configured ranges (`[camera] pan_limits_deg`,
+    /// `tilt_limits_deg`): a configured range never reaches past what the head allows.
+    pub fn narrowed(self, pan: Option<(f64, f64)>, tilt: Option<(f64, f64)>) -> Limits {
+        let within = |c: Option<(f64, f64)>, h: (f64, f64)| match c {
+            Some((lo, hi)) => {
+                let lo = lo.max(h.0);
+                (lo, hi.min(h.1).max(lo))
+            }
+            None => h,
+        };
+        Limits {
+            pan_rad: within(pan, self.pan_rad),
+            tilt_rad: within(tilt, self.tilt_rad),
+            ..self
+        }
+    }
+}
+
 /// The limiting wrapper.
 pub struct Limited<C: PtzCamera> {
     inner: C,

@@ -105,27 +105,65 @@ impl ZoomScale {
 }
 
 /// Speed codes: level 1..=`max_level` in either direction maps to
-/// `max_rate_rad_s · (level / max_level)^exponent` (1 = linear; cameras are finer at low speed).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// `max_rate_rad_s · (level / max_level)^exponent` (1 = linear; cameras are finer at low speed),
+/// or, where the camera's table is known, to `table_rad_s[level − 1]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SpeedScale {
     pub max_level: u32,
     pub max_rate_rad_s: f64,
     pub exponent: f64,
+    /// The rate of each code from 1 up, increasing (`[camera.protocol] pan_speed_deg_s`); empty:
+    /// the power law.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub table_rad_s: Vec<f64>,
 }
 
 impl SpeedScale {
+    /// A measured table of rates, code 1 first.
+    pub fn from_table(table_rad_s: Vec<f64>) -> Self {
+        SpeedScale {
+            max_level: table_rad_s.len() as u32,
+            max_rate_rad_s: table_rad_s.last().copied().unwrap_or(0.0),
+            exponent: 1.0,
+            table_rad_s,
+        }
+    }
+
     /// Signed level for a rate in our direction convention (0 = stop).
     pub fn level(&self, rate_rad_s: f64) -> i32 {
         if !rate_rad_s.is_finite() {
             return 0;
         }
-        let x = (rate_rad_s.abs() / self.max_rate_rad_s).min(1.0);
-        let l = (x.powf(1.0 / self.exponent) * self.max_level as f64).round();
+        let r = rate_rad_s.abs();
+        let l = if self.table_rad_s.is_empty() {
+            let x = (r / self.max_rate_rad_s).min(1.0);
+            (x.powf(1.0 / self.exponent) * self.max_level as f64).round()
+        } else {
+            // The nearest code, with stop below half of code 1 (the power law's rounding).
+            let t = &self.table_rad_s;
+            if r < t[0] / 2.0 {
+                0.0
+            } else {
+                let i = t.partition_point(|&q| q < r).min(t.len() - 1);
+                let best = if i > 0 && (r - t[i - 1]) < (t[i] - r) {
+                    i - 1
+                } else {
+                    i
+                };
+                (best + 1) as f64
+            }
+        };
         (rate_rad_s.signum() * l) as i32
     }
 
     pub fn rate(&self, level: i32) -> f64 {
         let l = level.clamp(-(self.max_level as i32), self.max_level as i32);
+        if l == 0 {
+            return 0.0;
+        }
+        if !self.table_rad_s.is_empty() {
+            return (l.signum() as f64) * self.table_rad_s[l.unsigned_abs() as usize - 1];
+        }
         let x = l.unsigned_abs() as f64 / self.max_level as f64;
         (l.signum() as f64) * x.powf(self.exponent) * self.max_rate_rad_s
     }
@@ -137,7 +175,70 @@ pub const HE40_SPEED: SpeedScale = SpeedScale {
     max_level: 49,
     max_rate_rad_s: 60.0 * std::f64::consts::PI / 180.0,
     exponent: 1.70,
+    table_rad_s: Vec::new(),
 };
+
+/// One axis' keys of `[camera.protocol]`; each left out keeps the protocol's default.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct AxisKeys {
+    pub centre: Option<i64>,
+    pub counts_per_deg: Option<f64>,
+    /// `[min, max]` counts.
+    pub counts: Option<[i64; 2]>,
+    /// True when counts grow in our positive direction (pan left, tilt up).
+    pub grow_positive: Option<bool>,
+    /// Speed codes: a measured table (°/s of code 1, 2, …), or the power law's ends and exponent.
+    pub speed_deg_s: Option<Vec<f64>>,
+    pub speed_codes: Option<u32>,
+    pub speed_max_deg_s: Option<f64>,
+    pub speed_exponent: Option<f64>,
+}
+
+/// `[camera.protocol]`: a camera model's own units over the protocol's defaults.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ScaleKeys {
+    pub pan: AxisKeys,
+    pub tilt: AxisKeys,
+}
+
+impl AxisKeys {
+    fn apply(&self, axis: &mut AxisScale, speed: &mut SpeedScale) {
+        if let Some(c) = self.centre {
+            axis.centre = c;
+        }
+        if let Some(k) = self.counts_per_deg {
+            axis.counts_per_rad = k.to_degrees();
+        }
+        if let Some([lo, hi]) = self.counts {
+            axis.min_count = lo;
+            axis.max_count = hi;
+        }
+        if let Some(g) = self.grow_positive {
+            axis.sign = if g { 1.0 } else { -1.0 };
+        }
+        if let Some(t) = &self.speed_deg_s {
+            *speed = SpeedScale::from_table(t.iter().map(|d| d.to_radians()).collect());
+        } else {
+            if let Some(n) = self.speed_codes {
+                speed.max_level = n;
+            }
+            if let Some(m) = self.speed_max_deg_s {
+                speed.max_rate_rad_s = m.to_radians();
+            }
+            if let Some(e) = self.speed_exponent {
+                speed.exponent = e;
+            }
+        }
+    }
+}
+
+impl ScaleKeys {
+    /// These keys over a protocol's scale.
+    pub fn apply(&self, s: &mut ProtocolScale) {
+        self.pan.apply(&mut s.pan, &mut s.pan_speed);
+        self.tilt.apply(&mut s.tilt, &mut s.tilt_speed);
+    }
+}
 
 /// Everything a protocol needs to convert between the wire and our units.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -214,11 +315,13 @@ impl ProtocolScale {
                 max_level: 0x18,
                 max_rate_rad_s: 60f64.to_radians(),
                 exponent: 1.0,
+                table_rad_s: Vec::new(),
             },
             tilt_speed: SpeedScale {
                 max_level: 0x17,
                 max_rate_rad_s: 60f64.to_radians(),
                 exponent: 1.0,
+                table_rad_s: Vec::new(),
             },
         }
     }
@@ -227,6 +330,34 @@ impl ProtocolScale {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_speed_table_maps_rates_to_the_nearest_code() {
+        let t = SpeedScale::from_table([0.1, 0.5, 2.0, 10.0, 40.0].map(f64::to_radians).to_vec());
+        assert_eq!(t.max_level, 5);
+        assert_eq!(t.level(0.04f64.to_radians()), 0);
+        assert_eq!(t.level(0.06f64.to_radians()), 1);
+        assert_eq!(t.level(-1.1f64.to_radians()), -2);
+        assert_eq!(t.level(1.3f64.to_radians()), 3);
+        assert_eq!(t.level(500f64.to_radians()), 5);
+        assert!((t.rate(-3) + 2f64.to_radians()).abs() < 1e-12);
+        assert_eq!(t.rate(0), 0.0);
+        // Keys over the HE40's scale: a VISCA-like count direction and a new table.
+        let mut s = ProtocolScale::panasonic_he40(8);
+        let keys = ScaleKeys {
+            pan: AxisKeys {
+                counts_per_deg: Some(100.0),
+                grow_positive: Some(true),
+                speed_deg_s: Some(vec![1.0, 2.0]),
+                ..AxisKeys::default()
+            },
+            tilt: AxisKeys::default(),
+        };
+        keys.apply(&mut s);
+        assert_eq!(s.pan.to_counts(1f64.to_radians()), 0x8000 + 100);
+        assert_eq!(s.pan_speed.max_level, 2);
+        assert_eq!(s.tilt, ProtocolScale::panasonic_he40(8).tilt);
+    }
 
     #[test]
     fn he40_limits_match_the_published_degrees() {
@@ -267,6 +398,7 @@ mod tests {
             max_level: 49,
             max_rate_rad_s: 1.0,
             exponent: 1.0,
+            table_rad_s: Vec::new(),
         };
         assert_eq!(s.level(0.5), 25);
         assert_eq!(s.level(-9.0), -49);

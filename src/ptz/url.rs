@@ -173,6 +173,8 @@ pub struct OpenOptions {
     /// The protocol's zoom position of each state (the calibrated `[camera] zoom_positions`)
     /// over the protocol's even default.
     pub zoom_positions: Option<Vec<u32>>,
+    /// The camera model's units (`[camera.protocol]`) over the protocol's defaults.
+    pub scale_keys: Option<super::scale::ScaleKeys>,
 }
 
 impl OpenOptions {
@@ -184,6 +186,7 @@ impl OpenOptions {
             timeout_s: None,
             position_age_s: None,
             zoom_positions: None,
+            scale_keys: None,
         }
     }
 }
@@ -199,8 +202,11 @@ impl OpenOptions {
         }
     }
 
-    /// The configured zoom positions over a protocol's even default.
+    /// The configured units and zoom positions over a protocol's defaults.
     fn override_zoom(&self, scale: &mut super::scale::ProtocolScale) {
+        if let Some(k) = &self.scale_keys {
+            k.apply(scale);
+        }
         if let Some(z) = &self.zoom_positions {
             scale.zoom = super::scale::ZoomScale {
                 positions: z.clone(),

@@ -27,6 +27,11 @@ pub struct Built {
     pub camera_name: String,
 }
 
+/// `[camera] pan_limits_deg` / `tilt_limits_deg` within what the head itself allows.
+fn configured_limits(cfg: &Config, head: Limits) -> Limits {
+    head.narrowed(cfg.camera.pan_limits_rad, cfg.camera.tilt_limits_rad)
+}
+
 /// The frame source and the camera the configuration names.
 pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, ServiceError> {
     let zoom_states = cfg.zoom.hfov_rad.len();
@@ -37,6 +42,7 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
         o.timeout_s = Some(cfg.camera.timeout_s);
         o.position_age_s = Some(cfg.camera.position_age_s);
         o.zoom_positions = cfg.camera.zoom_positions.clone();
+        o.scale_keys = cfg.camera.protocol.clone();
         crate::ptz::url::open(&u, &o, clock.clone())
             .map_err(|e| ServiceError::Start(format!("camera {url}: {e}")))
     };
@@ -65,12 +71,15 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
             );
             let head = live.head();
             let hp = head.params();
-            let limits = Limits {
-                pan_rad: hp.pan_limits_rad,
-                tilt_rad: hp.tilt_limits_rad,
-                max_rate_rad_s: hp.max_rate_rad_s,
-                ..Limits::default()
-            };
+            let limits = configured_limits(
+                cfg,
+                Limits {
+                    pan_rad: hp.pan_limits_rad,
+                    tilt_rad: hp.tilt_limits_rad,
+                    max_rate_rad_s: hp.max_rate_rad_s,
+                    ..Limits::default()
+                },
+            );
             let (camera, emulator, name): (Box<dyn PtzCamera>, _, String) =
                 match cfg.camera.url.strip_prefix("emulated:") {
                     None => (Box::new(head), None, "simulated head (in-process)".into()),
@@ -156,7 +165,7 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
                 width: *width,
                 height: *height,
                 fps: *fps as f64,
-                limits: Limits::default(),
+                limits: configured_limits(cfg, Limits::default()),
                 camera_name: url,
             })
         }

@@ -9,3 +9,4 @@ pub mod replay;
 pub mod report;
 pub mod runner;
 pub mod scenario;
+pub mod truth;

@@ -88,6 +88,12 @@ pub struct Report {
     pub ptz: PtzRunStats,
     /// What the pipeline ran with: the object `ptzloc run` logs as "pipeline ready …".
     pub pipeline: crate::pipeline::PipelineSummary,
+    /// The true camera against the configured one, where they differ (`--camera-error`,
+    /// `[sim.camera_truth]`): the report's lines, and the truth itself.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera_truth: Option<super::truth::CameraTruth>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub camera_lines: Vec<String>,
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -298,6 +304,12 @@ impl Report {
             },
             ptz: run.ptz.clone(),
             pipeline: run.pipeline.clone(),
+            camera_truth: o.camera_truth.clone(),
+            camera_lines: o
+                .camera_truth
+                .as_ref()
+                .map(|t| t.describe(&o.config))
+                .unwrap_or_default(),
         }
     }
 
@@ -314,6 +326,9 @@ impl Report {
             "ptzloc sim — scenario {} · seed {} · {:.1} fps · {:.1} s simulated · detector {}",
             self.scenario, self.seed, self.fps, self.simulated_s, self.detector
         );
+        for line in &self.camera_lines {
+            let _ = writeln!(s, "{line}");
+        }
         let _ = writeln!(s);
         let _ = writeln!(
             s,

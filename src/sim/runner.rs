@@ -80,6 +80,10 @@ pub struct SimOptions {
     /// Simulated times [start, end) during which the marker is out of sight (it is rendered
     /// nowhere): a loss and a re-acquisition in every run, for the search's figures.
     pub marker_hidden_s: Option<(f64, f64)>,
+    /// The camera the simulator really has where it is not the configured one
+    /// (`--camera-error`, `[sim.camera_truth]`): the head's HFOV, the lens, the mount, the pan
+    /// zero and the video latency (which then replaces `video_latency_s`).
+    pub camera_truth: Option<super::truth::CameraTruth>,
 }
 
 impl Default for SimOptions {
@@ -102,6 +106,7 @@ impl Default for SimOptions {
             ptz_protocol: None,
             ptz_outage_s: None,
             marker_hidden_s: None,
+            camera_truth: None,
         }
     }
 }
@@ -246,14 +251,21 @@ fn open_link(scenario: &Scenario, o: &SimOptions, clock: &ManualClock) -> Result
     let cfg = &o.config;
     let mut ptz_params = o.ptz.clone();
     (ptz_params.initial_pan_rad, ptz_params.initial_tilt_rad) = scenario.installer_aim();
-    ptz_params.zoom_table = cfg.zoom.clone();
+    ptz_params.zoom_table = match &o.camera_truth {
+        Some(t) => crate::ptz::ZoomTable {
+            hfov_rad: t.hfov_deg.iter().map(|d| d.to_radians()).collect(),
+        },
+        None => cfg.zoom.clone(),
+    };
     let states = ptz_params.zoom_table.hfov_rad.len();
-    let limits = Limits {
+    let head_limits = Limits {
         pan_rad: ptz_params.pan_limits_rad,
         tilt_rad: ptz_params.tilt_limits_rad,
         max_rate_rad_s: ptz_params.max_rate_rad_s,
         ..Limits::default()
     };
+    // The configured limits within the head's, as `run` applies them.
+    let limits = head_limits.narrowed(cfg.camera.pan_limits_rad, cfg.camera.tilt_limits_rad);
     let head = VirtualPtz::new(ptz_params, Arc::new(clock.clone()));
     let clock_arc: Arc<dyn Clock> = Arc::new(clock.clone());
     let (raw_camera, emulator): (Box<dyn PtzCamera>, Option<Emulator>) = match o.ptz_protocol {
@@ -268,6 +280,7 @@ fn open_link(scenario: &Scenario, o: &SimOptions, clock: &ManualClock) -> Result
             // The configured positions are the client's belief; the emulated camera keeps its
             // own (the even spread), as a real one keeps what it really does.
             oo.zoom_positions = cfg.camera.zoom_positions.clone();
+            oo.scale_keys = cfg.camera.protocol.clone();
             (
                 crate::ptz::url::open(&url, &oo, clock_arc.clone())?,
                 Some(emu),
@@ -427,6 +440,16 @@ fn render_frame(
     let scene = renderer.config();
     let exposure = scene.exposure_s;
     let t_traj = scenario.trajectory.start_s() + t_exp;
+    // The true camera: its mount and pan zero (the scene turned into the head's frame: the
+    // robot's position; its attitude and the backdrop are left as they are, a few degrees at
+    // most), its lens.
+    let (mount, lens) = match &o.camera_truth {
+        Some(t) => (t.mount, t.lens),
+        None => (
+            crate::lens::Mount::default(),
+            crate::lens::LensAt::default(),
+        ),
+    };
     let view = |h: &crate::ptz::virtual_ptz::HeadState| CameraView {
         pan: h.pan_rad,
         tilt: h.tilt_rad,
@@ -441,10 +464,15 @@ fn render_frame(
     record_truth(rec, &hm);
     let ring_m = scene.ring_diameter_m;
     rec.truth_px = vm
-        .project(rec.truth_m)
-        .map(|(u, v, depth)| (u, v, ring_m * vm.focal() / depth.max(1e-6)));
+        .project(mount.level_to_head(rec.truth_m))
+        .map(|(u, v, depth)| {
+            let (u, v) = lens.to_observed_px(u, v, vm.focal(), vm.width, vm.height);
+            (u, v, ring_m * vm.focal() / depth.max(1e-6))
+        });
     let mut r0 = robot_pose(scenario, t_traj - exposure / 2.0);
     let mut r1 = robot_pose(scenario, t_traj + exposure / 2.0);
+    r0.position = mount.level_to_head(r0.position);
+    r1.position = mount.level_to_head(r1.position);
     if o.marker_hidden_s
         .is_some_and(|(a, b)| (a..b).contains(&t_exp))
     {
@@ -454,7 +482,7 @@ fn render_frame(
         rec.truth_px = None;
     }
     let tr = Instant::now();
-    let image = renderer.render_exposed(k, &v0, &v1, &r0, &r1, head.lens().exposure_gain());
+    let image = renderer.render_through(k, &v0, &v1, &r0, &r1, head.lens().exposure_gain(), &lens);
     rec.render_wall_s = tr.elapsed().as_secs_f64();
     image
 }
@@ -474,6 +502,10 @@ pub fn run(
 ) -> Result<SimRun, SimError> {
     let total = frame_count(scenario, o)?;
     let period = 1.0 / o.fps;
+    let video_latency_s = o
+        .camera_truth
+        .as_ref()
+        .map_or(o.video_latency_s, |t| t.video_latency_s);
     // The service is up before the flight starts: the PTZ link's first transactions (the start's
     // stop and zoom-out, the camera set-up: 2 s at most at the Panasonic's pacing, queries
     // between) run in the START_LEAD_S before the first frame.
@@ -512,7 +544,7 @@ pub fn run(
     let mut busy_until = 0.0_f64;
     for k in 0..total {
         let t_exp = k as f64 * period;
-        let arrive = t_exp + o.video_latency_s;
+        let arrive = t_exp + video_latency_s;
         let start = arrive.max(busy_until);
         let truth = scenario
             .trajectory
@@ -543,7 +575,7 @@ pub fn run(
         // ---- the pipeline: pixels and replies only from here ----
         let tp = Instant::now();
         // The pipeline knows when the frame arrived, not when it was exposed: it takes the
-        // configured video latency off (the simulator's true one is `o.video_latency_s`).
+        // configured video latency off (the simulator's true one is `video_latency_s`).
         let Some(pose) = worker.pose_at(arrive - o.config.camera.video_latency_s) else {
             // No position reply yet (a paced camera's first ones are its start commands): the
             // frame waits, as in the appliance, rather than being read with a made-up pose.

@@ -277,6 +277,24 @@ impl Renderer {
         robot1: &RobotPose,
         gain: f64,
     ) -> RgbImage {
+        let ideal = crate::lens::LensAt::default();
+        self.render_through(index, view0, view1, robot0, robot1, gain, &ideal)
+    }
+
+    /// [`render_exposed`](Self::render_exposed) through a lens: the ideal pinhole frame remapped
+    /// so that it shows what a camera with this principal point and distortion shows (pixels the
+    /// ideal frame does not cover repeat its edge).
+    #[allow(clippy::too_many_arguments)]
+    pub fn render_through(
+        &self,
+        index: u64,
+        view0: &CameraView,
+        view1: &CameraView,
+        robot0: &RobotPose,
+        robot1: &RobotPose,
+        gain: f64,
+        lens: &crate::lens::LensAt,
+    ) -> RgbImage {
         let gain = if gain.is_finite() {
             gain.clamp(0.01, 100.0)
         } else {
@@ -298,6 +316,10 @@ impl Renderer {
         );
         let up = post::Upsampler::new(&bg, cols, rows, BG_STEP, w);
         let mut out = vec![0u8; w * h * 3];
+        let warp = (!lens.is_ideal()).then(|| {
+            let f = lerp_view(&v0, &v1, 0.5).focal();
+            post::Warp::new(w, h, |x, y| lens.to_ideal_px(x, y, f, w as f64, h as f64))
+        });
         post::finish(
             &mut out,
             w,
@@ -306,6 +328,7 @@ impl Renderer {
             &up,
             canvas.as_ref(),
             gain,
+            warp.as_ref(),
         );
         if self.cfg.jpeg_quality > 0 {
             jpeg::round_trip(&mut out, w, h, self.cfg.jpeg_quality);

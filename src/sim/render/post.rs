@@ -196,6 +196,73 @@ impl<'a> Upsampler<'a> {
 /// noise and quantises to 8 bits; `gain` scales the light before the noise (the iris). Row y draws from ChaCha8 stream y of the frame's key, so the
 /// bytes do not depend on how rows are spread over threads. `sigma == 0` gives a noise-free,
 /// only quantised image.
+/// A lens's remap of the frame: for each output pixel, where in the ideal (pinhole, centred)
+/// render its light comes from. Exact on a grid every `STEP` pixels, bilinear between (the map is
+/// smooth: well under 0.01 px off at k1 = 0.1).
+pub(crate) struct Warp {
+    grid: Vec<(f32, f32)>,
+    cols: usize,
+}
+
+impl Warp {
+    const STEP: usize = 8;
+
+    /// `source(x, y)`: the ideal image coordinates of the output's continuous point (x, y).
+    pub(crate) fn new(
+        width: usize,
+        height: usize,
+        source: impl Fn(f64, f64) -> (f64, f64),
+    ) -> Self {
+        let cols = width / Self::STEP + 2;
+        let rows = height / Self::STEP + 2;
+        let mut grid = Vec::with_capacity(cols * rows);
+        for r in 0..rows {
+            for c in 0..cols {
+                let (x, y) = source((c * Self::STEP) as f64 + 0.5, (r * Self::STEP) as f64 + 0.5);
+                grid.push((x as f32, y as f32));
+            }
+        }
+        Warp { grid, cols }
+    }
+
+    /// The ideal coordinates of output pixel (x, y)'s centre.
+    fn at(&self, x: usize, y: usize) -> (f32, f32) {
+        let (c, r) = (x / Self::STEP, y / Self::STEP);
+        let fx = (x % Self::STEP) as f32 / Self::STEP as f32;
+        let fy = (y % Self::STEP) as f32 / Self::STEP as f32;
+        let g = |c: usize, r: usize| self.grid[r * self.cols + c];
+        let (a, b) = (g(c, r), g(c + 1, r));
+        let (d, e) = (g(c, r + 1), g(c + 1, r + 1));
+        let top = (a.0 + (b.0 - a.0) * fx, a.1 + (b.1 - a.1) * fx);
+        let bot = (d.0 + (e.0 - d.0) * fx, d.1 + (e.1 - d.1) * fx);
+        (top.0 + (bot.0 - top.0) * fy, top.1 + (bot.1 - top.1) * fy)
+    }
+
+    /// Output row `y` sampled (bilinear, edges held) from the ideal image `src`.
+    fn row(&self, src: &[f32], width: usize, height: usize, y: usize, out: &mut [f32]) {
+        for x in 0..width {
+            let (sx, sy) = self.at(x, y);
+            let (px, py) = (sx - 0.5, sy - 0.5);
+            let x0 = px.floor().clamp(0.0, (width - 1) as f32);
+            let y0 = py.floor().clamp(0.0, (height - 1) as f32);
+            let fx = (px - x0).clamp(0.0, 1.0);
+            let fy = (py - y0).clamp(0.0, 1.0);
+            let (x0, y0) = (x0 as usize, y0 as usize);
+            let (x1, y1) = ((x0 + 1).min(width - 1), (y0 + 1).min(height - 1));
+            for k in 0..3 {
+                let p = |xx: usize, yy: usize| src[(yy * width + xx) * 3 + k];
+                let t = p(x0, y0) + (p(x1, y0) - p(x0, y0)) * fx;
+                let b = p(x0, y1) + (p(x1, y1) - p(x0, y1)) * fx;
+                out[x * 3 + k] = t + (b - t) * fy;
+            }
+        }
+    }
+}
+
+/// Composes the background and the robot layer, remaps them through the lens when `warp` is
+/// given (before the sensor's noise, which is the sensor's own and is not remapped), then applies
+/// the gain, noise and quantisation into `out`.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn finish(
     out: &mut [u8],
     width: usize,
@@ -204,26 +271,42 @@ pub(crate) fn finish(
     up: &Upsampler,
     layer: Option<&Canvas>,
     gain: f32,
+    warp: Option<&Warp>,
 ) {
     let table = normal_table();
     let sigma = sigma.max(0.0) as f32;
     let var0 = sigma * sigma;
     let shot = SHOT_VAR_PER_LEVEL * sigma;
     let mask = (1u64 << NOISE_TABLE_BITS) - 1;
+    let height = out.len() / (width * 3);
+    let compose = |y: usize, row: &mut [f32], tmp: &mut Vec<f32>| {
+        up.row(y, row, tmp);
+        if let Some(c) = layer {
+            if y >= c.y0 && y < c.y0 + c.h {
+                let src = &c.buf[(y - c.y0) * c.w * 4..(y - c.y0 + 1) * c.w * 4];
+                let dst = &mut row[c.x0 * 3..(c.x0 + c.w) * 3];
+                for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+                    for k in 0..3 {
+                        d[k] = d[k] * s[0] + s[1 + k];
+                    }
+                }
+            }
+        }
+    };
+    // Through a lens, the whole ideal frame first: an output row draws on several ideal rows.
+    let ideal: Option<Vec<f32>> = warp.map(|_| {
+        let mut buf = vec![0.0f32; width * height * 3];
+        buf.par_chunks_mut(width * 3)
+            .enumerate()
+            .for_each_init(Vec::new, |tmp, (y, row)| compose(y, row, tmp));
+        buf
+    });
     out.par_chunks_mut(width * 3).enumerate().for_each_init(
         || (vec![0.0f32; width * 3], Vec::new(), vec![0.0f32; width * 3]),
         |(row, tmp, z), (y, orow)| {
-            up.row(y, row, tmp);
-            if let Some(c) = layer {
-                if y >= c.y0 && y < c.y0 + c.h {
-                    let src = &c.buf[(y - c.y0) * c.w * 4..(y - c.y0 + 1) * c.w * 4];
-                    let dst = &mut row[c.x0 * 3..(c.x0 + c.w) * 3];
-                    for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
-                        for k in 0..3 {
-                            d[k] = d[k] * s[0] + s[1 + k];
-                        }
-                    }
-                }
+            match (warp, &ideal) {
+                (Some(w), Some(src)) => w.row(src, width, height, y, row),
+                _ => compose(y, row, tmp),
             }
             if gain != 1.0 {
                 row.iter_mut().for_each(|v| *v *= gain);

@@ -1,3 +1,4 @@
+// Size: the renderer's tests, one per property of the picture (geometry, light, blur, the lens), beside its timing cases.
 use super::*;
 use crate::geometry::{self, direction_to_az_el};
 
@@ -552,6 +553,7 @@ fn stage_timing() {
                 &up,
                 layer.as_ref(),
                 1.0,
+                None,
             );
         });
         let frame = out.clone();
@@ -693,4 +695,41 @@ fn a_wider_iris_brightens_the_scene_and_lets_the_leds_bloom_by_day() {
             .as_raw()
             == set_up.as_raw()
     );
+}
+
+#[test]
+fn a_lens_moves_the_ring_where_its_model_says() {
+    // A ring off the centre of a wide view: through a shifted, barrel-distorted lens the light's
+    // centroid lands where the lens maps the ideal projection (within 1.5 px), tens of pixels from
+    // where the ideal camera shows it.
+    let (w, h) = (960, 540);
+    let r = Renderer::new(clean(Backdrop::Building, Lighting::Day, w, h), 1);
+    let pose = RobotPose::level([1.2, 0.4, 8.0]);
+    let mut view = aimed_view(pose.position, 54.0, w, h);
+    view.pan += 0.35;
+    view.tilt -= 0.2;
+    let lens = crate::lens::LensAt {
+        offset_px: [10.0, -6.0],
+        k1: -0.1,
+        k2: 0.0,
+    };
+    let centroid = |img: &RgbImage| {
+        let px = saturated_green(img);
+        assert!(px.len() > 10, "only {} saturated pixels", px.len());
+        let n = px.len() as f64;
+        (
+            px.iter().map(|p| p.0).sum::<f64>() / n,
+            px.iter().map(|p| p.1).sum::<f64>() / n,
+        )
+    };
+    let plain = centroid(&render_still(&r, 0, &view, &pose));
+    let through = centroid(&r.render_through(0, &view, &view, &pose, &pose, 1.0, &lens));
+    let (iu, iv, _) = view.project(pose.position).unwrap();
+    let (ou, ov) = lens.to_observed_px(iu, iv, view.focal(), w as f64, h as f64);
+    let moved = (through.0 - plain.0 - (ou - iu)).hypot(through.1 - plain.1 - (ov - iv));
+    assert!(
+        moved < 1.5,
+        "{plain:?} -> {through:?}, the model says ({ou:.1}, {ov:.1}) from ({iu:.1}, {iv:.1})"
+    );
+    assert!((ou - iu).hypot(ov - iv) > 10.0);
 }
