@@ -236,6 +236,29 @@ fn ptz_tool_waits_clamps_aloud_and_prints_no_negative_zero() {
     ]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(stderr(&o).contains("did not get there"), "{}", stderr(&o));
+    // --units: the zoom table's states and the camera's units come from a configuration.
+    let dir = TempDir::new("cli-ptz-units");
+    let units = dir.file(
+        "units.toml",
+        "[zoom]\nhfov_deg = [50, 30, 10]\n[camera]\nzoom_positions = [1365, 2000, 4095]\n",
+    );
+    let u = units.to_str().unwrap();
+    let o = ptzloc(&["ptz", "--camera", url, "--units", u, "zoom", "3"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("allowed 0..=2"), "{}", stderr(&o));
+    let o = ptzloc(&["ptz", "--camera", url, "--units", u, "zoom", "2", "--wait"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bad = dir.file("bad.toml", "[camera.protocol]\npan_counts_grow = \"up\"\n");
+    let o = ptzloc(&[
+        "ptz",
+        "--camera",
+        url,
+        "--units",
+        bad.to_str().unwrap(),
+        "query",
+    ]);
+    assert_eq!(o.status.code(), Some(78), "{}", stderr(&o));
+    assert!(stderr(&o).contains("pan_counts_grow"), "{}", stderr(&o));
 }
 
 #[test]

@@ -39,6 +39,11 @@ pub(crate) struct PtzArgs {
     /// Reply timeout in seconds.
     #[arg(long, default_value_t = 1.0)]
     timeout: f64,
+    /// Take the camera's units from this configuration, as `run` would: `[camera.protocol]`,
+    /// `[camera] zoom_positions`, and the number of zoom states from `[zoom] hfov_deg` (over
+    /// --zoom-states).
+    #[arg(long, value_name = "FILE.toml")]
+    units: Option<std::path::PathBuf>,
     #[command(subcommand)]
     action: PtzAction,
 }
@@ -189,7 +194,19 @@ pub(crate) fn ptz_tool(a: PtzArgs) -> ExitCode {
             ),
         );
     }
-    let mut oo = OpenOptions::new(a.zoom_states);
+    let mut zoom_states = a.zoom_states;
+    let mut oo = OpenOptions::new(zoom_states);
+    if let Some(p) = &a.units {
+        match ptzloc::config::load(p) {
+            Ok(c) => {
+                zoom_states = c.zoom.hfov_rad.len();
+                oo = OpenOptions::new(zoom_states);
+                oo.zoom_positions = c.camera.zoom_positions.clone();
+                oo.scale_keys = c.camera.protocol.clone();
+            }
+            Err(e) => return fail(super::EXIT_CONFIG, e),
+        }
+    }
     oo.timeout_s = Some(a.timeout);
     let clock = std::sync::Arc::new(ptzloc::clock::MonotonicClock::new());
     let mut cam = match open(&url, &oo, clock) {
@@ -204,10 +221,10 @@ pub(crate) fn ptz_tool(a: PtzArgs) -> ExitCode {
             wait,
         } => move_to(cam.as_mut(), pan_deg, tilt_deg, &wait),
         PtzAction::Zoom { state, wait } => {
-            if state as usize >= a.zoom_states {
+            if state as usize >= zoom_states {
                 return fail(
                     EXIT_USAGE,
-                    format!("zoom state {state}: allowed 0..={}", a.zoom_states - 1),
+                    format!("zoom state {state}: allowed 0..={}", zoom_states - 1),
                 );
             }
             zoom_to(cam.as_mut(), state, &wait)
