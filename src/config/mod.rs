@@ -275,7 +275,7 @@ pub struct ServiceConfig {
 }
 
 /// `[sim.camera_truth]`: the simulator's true camera where it differs from the configured one
-/// (read by `ptzloc sim`; each key left out is the configured value).
+/// (read by `ptzloc sim` and the live simulated source; each key left out is the configured value).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraTruthSpec {
@@ -314,7 +314,7 @@ pub struct Config {
     pub output: OutputConfig,
     pub status: Option<StatusConfig>,
     pub service: ServiceConfig,
-    /// `[sim.camera_truth]` (only `ptzloc sim` reads it).
+    /// `[sim.camera_truth]` (the simulator's: `ptzloc sim`, `[source] kind = "sim"`).
     pub sim_camera_truth: Option<CameraTruthSpec>,
 }
 

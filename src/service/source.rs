@@ -69,6 +69,13 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
                 cfg.zoom.clone(),
                 clock.clone(),
             );
+            // `[sim.camera_truth]`: the simulated camera is not the configured one.
+            let live = match &cfg.sim_camera_truth {
+                Some(spec) => {
+                    live.with_camera_truth(&crate::sim::truth::CameraTruth::from_spec(cfg, spec))
+                }
+                None => live,
+            };
             let head = live.head();
             let hp = head.params();
             let limits = configured_limits(

@@ -19,7 +19,8 @@ use crate::types::Frame;
 use std::sync::Arc;
 use std::time::Duration;
 
-/// Time from exposure to the frame reaching the box (HDMI capture).
+/// Time from exposure to the frame reaching the box (HDMI capture), unless the camera's truth
+/// says otherwise.
 const VIDEO_LATENCY_S: f64 = 0.06;
 
 pub struct LiveSim {
@@ -37,6 +38,10 @@ pub struct LiveSim {
     delivered: u64,
     skipped: u64,
     stalled: bool,
+    /// The true camera's video latency, lens and mount (`[sim.camera_truth]`).
+    video_latency_s: f64,
+    lens: crate::lens::LensAt,
+    mount: crate::lens::Mount,
 }
 
 impl LiveSim {
@@ -82,7 +87,25 @@ impl LiveSim {
             delivered: 0,
             skipped: 0,
             stalled: false,
+            video_latency_s: VIDEO_LATENCY_S,
+            lens: crate::lens::LensAt::default(),
+            mount: crate::lens::Mount::default(),
         }
+    }
+
+    /// The simulated camera as `truth` describes it rather than as configured: the head's HFOV
+    /// per state, the lens the frames are rendered through, the mount, the video latency. Before
+    /// the head is handed out ([`head`](Self::head)).
+    pub fn with_camera_truth(mut self, truth: &super::truth::CameraTruth) -> Self {
+        let mut p = self.head.params();
+        p.zoom_table = ZoomTable {
+            hfov_rad: truth.hfov_deg.iter().map(|d| d.to_radians()).collect(),
+        };
+        self.head = VirtualPtz::new(p, self.clock.clone());
+        self.video_latency_s = truth.video_latency_s;
+        self.lens = truth.lens;
+        self.mount = truth.mount;
+        self
     }
 
     /// The simulated head, for the service to drive (in-process or behind the emulator).
@@ -120,7 +143,7 @@ impl FrameSource for LiveSim {
                 });
             }
             // Newest frame that has arrived by now; skip the ones rendering fell behind on.
-            let arrived = ((now - self.t0 - VIDEO_LATENCY_S) / self.period).floor();
+            let arrived = ((now - self.t0 - self.video_latency_s) / self.period).floor();
             let first_candidate = self.next_k;
             if arrived >= 0.0 && arrived as u64 > self.next_k {
                 self.skipped += arrived as u64 - self.next_k;
@@ -128,7 +151,7 @@ impl FrameSource for LiveSim {
             }
             let k = self.next_k;
             let t_exp = self.t0 + k as f64 * self.period;
-            let arrive = t_exp + VIDEO_LATENCY_S;
+            let arrive = t_exp + self.video_latency_s;
             if arrive > now {
                 if arrive > deadline {
                     self.clock.sleep_until(deadline);
@@ -185,13 +208,17 @@ impl FrameSource for LiveSim {
             let v1 = view(t_exp + exposure / 2.0);
             let mut r0 = self.robot(tt - exposure / 2.0);
             let mut r1 = self.robot(tt + exposure / 2.0);
+            r0.position = self.mount.level_to_head(r0.position);
+            r1.position = self.mount.level_to_head(r1.position);
             if Self::in_window(self.faults.marker_hidden_s, since_start) {
                 // Out of sight: behind the camera, in no view.
                 r0.position = [-1000.0, 0.0, 0.0];
                 r1.position = r0.position;
             }
             let gain = self.head.lens().exposure_gain();
-            let image = self.renderer.render_exposed(k, &v0, &v1, &r0, &r1, gain);
+            let image = self
+                .renderer
+                .render_through(k, &v0, &v1, &r0, &r1, gain, &self.lens);
             self.delivered += 1;
             // Stamped on arrival, as a capture device stamps its buffers.
             return Ok(Some(Frame {
@@ -268,5 +295,37 @@ mod tests {
         clock.set(2.07);
         let f = src.next_frame(Duration::ZERO).unwrap().unwrap();
         assert_eq!(f.index, 20);
+    }
+
+    #[test]
+    fn a_camera_truth_sets_the_latency_and_the_heads_zoom_table() {
+        let clock = ManualClock::new(0.0);
+        let s = Scenario::builtin("s-path", 1).unwrap();
+        let cfg = crate::config::Config::default();
+        let spec = crate::config::CameraTruthSpec {
+            video_latency_s: Some(0.15),
+            hfov_deg: Some(vec![56.0, 46.0, 38.0, 31.0, 24.0, 18.0, 13.0, 8.5]),
+            k1: Some(-0.05),
+            ..Default::default()
+        };
+        let truth = crate::sim::truth::CameraTruth::from_spec(&cfg, &spec);
+        let mut src = LiveSim::new(
+            s,
+            1,
+            10.0,
+            320,
+            180,
+            true,
+            SimFaults::default(),
+            ZoomTable::paper(),
+            Arc::new(clock.clone()),
+        )
+        .with_camera_truth(&truth);
+        assert!((src.head().params().zoom_table.hfov(0) - 56f64.to_radians()).abs() < 1e-12);
+        clock.set(0.1);
+        assert!(src.next_frame(Duration::ZERO).unwrap().is_none());
+        clock.set(0.16);
+        let f = src.next_frame(Duration::ZERO).unwrap().unwrap();
+        assert!((f.t_s - 0.15).abs() < 1e-12, "{}", f.t_s);
     }
 }
