@@ -3,6 +3,7 @@
 //! Ellipse Detection"). Section and equation numbers in comments are the paper's.
 
 pub mod bench;
+pub mod calibrate;
 pub mod capture;
 pub mod clock;
 pub mod config;

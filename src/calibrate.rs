@@ -1,0 +1,428 @@
+//! The lens from the scene's own texture (issue 22 item 3, its measurement): frames taken before
+//! and after small known pan/tilt moves of a head that turns about its own centre. A pure
+//! rotation moves every pixel by a map that depends only on the focal length, the principal point
+//! and the distortion, so patches matched between the frames (normalised cross-correlation with a
+//! sub-pixel peak) fix those by least squares. No target is needed.
+
+use crate::geometry::CameraView;
+use crate::lens::LensAt;
+use crate::types::RgbImage;
+
+/// A frame and the head's pose when it was exposed (the position reply's pan and tilt).
+pub struct PosedFrame<'a> {
+    pub image: &'a RgbImage,
+    pub pan_rad: f64,
+    pub tilt_rad: f64,
+}
+
+/// The lens terms and focal length the fit gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub focal_px: f64,
+    pub lens: LensAt,
+    /// Patches matched, and the RMS of their residuals (px).
+    pub matches: usize,
+    pub rms_px: f64,
+}
+
+impl Intrinsics {
+    /// The horizontal field of view of the fitted focal length.
+    pub fn hfov_rad(&self, width: f64) -> f64 {
+        2.0 * ((width / 2.0) / self.focal_px).atan()
+    }
+}
+
+/// Errors of a calibration.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrateError {
+    #[error("{0} patches matched between the frames (at least 12 needed): point the camera at texture (a facade, trees), not sky, and move less")]
+    TooFewMatches(usize),
+    #[error("frames of different sizes")]
+    Size,
+}
+
+fn gray(img: &RgbImage) -> Vec<f32> {
+    img.as_raw()
+        .chunks_exact(3)
+        .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
+        .collect()
+}
+
+/// Half the side of a matched patch, and of the search around the predicted place.
+const HALF: i64 = 20;
+const SEARCH: i64 = 14;
+/// A match counts when its correlation peak is at least this.
+const MIN_NCC: f32 = 0.85;
+
+/// Normalised cross-correlation of A's patch at (ax, ay) with B's at (bx, by).
+fn ncc(a: &[f32], b: &[f32], w: usize, ax: i64, ay: i64, bx: i64, by: i64) -> f32 {
+    let n = ((2 * HALF + 1) * (2 * HALF + 1)) as f32;
+    let (mut sa, mut sb, mut saa, mut sbb, mut sab) = (0.0f32, 0.0, 0.0, 0.0, 0.0);
+    for dy in -HALF..=HALF {
+        let ra = ((ay + dy) as usize) * w;
+        let rb = ((by + dy) as usize) * w;
+        for dx in -HALF..=HALF {
+            let va = a[ra + (ax + dx) as usize];
+            let vb = b[rb + (bx + dx) as usize];
+            sa += va;
+            sb += vb;
+            saa += va * va;
+            sbb += vb * vb;
+            sab += va * vb;
+        }
+    }
+    let cov = sab - sa * sb / n;
+    let var = ((saa - sa * sa / n) * (sbb - sb * sb / n)).max(1e-6);
+    cov / var.sqrt()
+}
+
+/// Where A's pixel lands in B for a camera with focal length `f` and lens `l`, rotating from A's
+/// pose to B's.
+fn predict(
+    p: (f64, f64),
+    f: f64,
+    l: &LensAt,
+    va: &CameraView,
+    vb: &CameraView,
+) -> Option<(f64, f64)> {
+    let (w, h) = (va.width, va.height);
+    let (iu, iv) = l.to_ideal_px(p.0, p.1, f, w, h);
+    let ray = va.to_base([f, -(iu - w / 2.0), -(iv - h / 2.0)]);
+    let c = vb.to_camera(ray);
+    if c[0] <= 1e-9 {
+        return None;
+    }
+    let (u, v) = (w / 2.0 - f * c[1] / c[0], h / 2.0 - f * c[2] / c[0]);
+    Some(l.to_observed_px(u, v, f, w, h))
+}
+
+fn view(p: &PosedFrame, f: f64) -> CameraView {
+    let (w, h) = (p.image.width() as f64, p.image.height() as f64);
+    CameraView {
+        pan: p.pan_rad,
+        tilt: p.tilt_rad,
+        hfov: 2.0 * ((w / 2.0) / f).atan(),
+        width: w,
+        height: h,
+    }
+}
+
+/// One matched patch: its centre in A and where it was found in B.
+type Match = ((f64, f64), (f64, f64));
+
+/// Patches on a grid over A, found in B around where (f, l) predicts them.
+fn match_pair(a: &PosedFrame, b: &PosedFrame, f: f64, l: &LensAt) -> Vec<Match> {
+    let (w, h) = (a.image.width() as i64, a.image.height() as i64);
+    let (ga, gb) = (gray(a.image), gray(b.image));
+    let (va, vb) = (view(a, f), view(b, f));
+    let margin = HALF + SEARCH + 2;
+    let (cols, rows) = (16, 9);
+    let mut out = Vec::new();
+    for r in 0..rows {
+        for c in 0..cols {
+            let ax = margin + (w - 2 * margin) * c / (cols - 1);
+            let ay = margin + (h - 2 * margin) * r / (rows - 1);
+            let Some((px, py)) = predict((ax as f64 + 0.5, ay as f64 + 0.5), f, l, &va, &vb) else {
+                continue;
+            };
+            let (cx, cy) = ((px - 0.5).round() as i64, (py - 0.5).round() as i64);
+            if cx - SEARCH - HALF - 1 < 0
+                || cy - SEARCH - HALF - 1 < 0
+                || cx + SEARCH + HALF + 1 >= w
+                || cy + SEARCH + HALF + 1 >= h
+            {
+                continue;
+            }
+            let mut best = (f32::MIN, 0, 0);
+            let mut scores = vec![f32::MIN; ((2 * SEARCH + 1) * (2 * SEARCH + 1)) as usize];
+            for dy in -SEARCH..=SEARCH {
+                for dx in -SEARCH..=SEARCH {
+                    let s = ncc(&ga, &gb, w as usize, ax, ay, cx + dx, cy + dy);
+                    scores[((dy + SEARCH) * (2 * SEARCH + 1) + dx + SEARCH) as usize] = s;
+                    if s > best.0 {
+                        best = (s, dx, dy);
+                    }
+                }
+            }
+            let (s, dx, dy) = best;
+            if s < MIN_NCC || dx.abs() == SEARCH || dy.abs() == SEARCH {
+                continue;
+            }
+            let at = |x: i64, y: i64| {
+                scores[((y + SEARCH) * (2 * SEARCH + 1) + x + SEARCH) as usize] as f64
+            };
+            let peak = |m: f64, z: f64, p: f64| {
+                let d = m - 2.0 * z + p;
+                if d.abs() < 1e-9 {
+                    0.0
+                } else {
+                    (0.5 * (m - p) / d).clamp(-0.5, 0.5)
+                }
+            };
+            let sx = peak(at(dx - 1, dy), at(dx, dy), at(dx + 1, dy));
+            let sy = peak(at(dx, dy - 1), at(dx, dy), at(dx, dy + 1));
+            out.push((
+                (ax as f64 + 0.5, ay as f64 + 0.5),
+                ((cx + dx) as f64 + 0.5 + sx, (cy + dy) as f64 + 0.5 + sy),
+            ));
+        }
+    }
+    out
+}
+
+/// [f, principal offset u, v, k1].
+type P = [f64; 4];
+
+fn unpack(x: &P) -> (f64, LensAt) {
+    (
+        x[0],
+        LensAt {
+            offset_px: [x[1], x[2]],
+            k1: x[3],
+            k2: 0.0,
+        },
+    )
+}
+
+fn residuals(pairs: &[(&PosedFrame, &PosedFrame, Vec<Match>)], x: &P) -> Vec<f64> {
+    let (f, l) = unpack(x);
+    let mut r = Vec::new();
+    for (a, b, ms) in pairs {
+        let (va, vb) = (view(a, f), view(b, f));
+        for (pa, pb) in ms {
+            match predict(*pa, f, &l, &va, &vb) {
+                Some(q) => {
+                    r.push(q.0 - pb.0);
+                    r.push(q.1 - pb.1);
+                }
+                None => {
+                    r.push(1e3);
+                    r.push(1e3);
+                }
+            }
+        }
+    }
+    r
+}
+
+/// Fits the focal length, principal point and k1 to frame pairs taken at one zoom state (each
+/// pair: before and after a small known move), starting from the focal length `f0` (the
+/// configured HFOV's). Matches twice: once on the start's prediction, again on the fit's.
+pub fn fit(pairs: &[(PosedFrame, PosedFrame)], f0: f64) -> Result<Intrinsics, CalibrateError> {
+    for (a, b) in pairs {
+        if a.image.dimensions() != b.image.dimensions() {
+            return Err(CalibrateError::Size);
+        }
+    }
+    let mut x: P = [f0, 0.0, 0.0, 0.0];
+    let mut last = (0, 0.0);
+    for _round in 0..2 {
+        let (f, l) = unpack(&x);
+        let matched: Vec<(&PosedFrame, &PosedFrame, Vec<Match>)> = pairs
+            .iter()
+            .map(|(a, b)| (a, b, match_pair(a, b, f, &l)))
+            .collect();
+        let n: usize = matched.iter().map(|m| m.2.len()).sum();
+        if n < 12 {
+            return Err(CalibrateError::TooFewMatches(n));
+        }
+        x = solve(&matched, x);
+        // One pass of outlier rejection: residuals beyond 3× the median go.
+        let r = residuals(&matched, &x);
+        let mut mags: Vec<f64> = r.chunks(2).map(|c| c[0].hypot(c[1])).collect();
+        let mut sorted = mags.clone();
+        sorted.sort_by(f64::total_cmp);
+        let cut = 3.0 * sorted[sorted.len() / 2].max(0.05);
+        let mut k = 0;
+        let kept: Vec<(&PosedFrame, &PosedFrame, Vec<Match>)> = matched
+            .into_iter()
+            .map(|(a, b, ms)| {
+                let ms: Vec<Match> = ms
+                    .into_iter()
+                    .filter(|_| {
+                        let keep = mags[k] <= cut;
+                        k += 1;
+                        keep
+                    })
+                    .collect();
+                (a, b, ms)
+            })
+            .collect();
+        x = solve(&kept, x);
+        mags = residuals(&kept, &x)
+            .chunks(2)
+            .map(|c| c[0].hypot(c[1]))
+            .collect();
+        let rms = (mags.iter().map(|m| m * m).sum::<f64>() / mags.len().max(1) as f64).sqrt();
+        last = (mags.len(), rms);
+    }
+    let (f, lens) = unpack(&x);
+    Ok(Intrinsics {
+        focal_px: f,
+        lens,
+        matches: last.0,
+        rms_px: last.1,
+    })
+}
+
+/// Levenberg–Marquardt on the four parameters.
+fn solve(matched: &[(&PosedFrame, &PosedFrame, Vec<Match>)], mut x: P) -> P {
+    let cost = |x: &P| residuals(matched, x).iter().map(|r| r * r).sum::<f64>();
+    let mut c0 = cost(&x);
+    let mut lambda = 1e-3;
+    for _ in 0..50 {
+        let r0 = residuals(matched, &x);
+        let m = r0.len();
+        let steps = [1e-3 * x[0].abs().max(1.0), 1e-2, 1e-2, 1e-5];
+        let mut jac = vec![[0.0f64; 4]; m];
+        for k in 0..4 {
+            let mut xp = x;
+            xp[k] += steps[k];
+            let mut xm = x;
+            xm[k] -= steps[k];
+            let (rp, rm) = (residuals(matched, &xp), residuals(matched, &xm));
+            for i in 0..m {
+                jac[i][k] = (rp[i] - rm[i]) / (2.0 * steps[k]);
+            }
+        }
+        let mut jtj = [[0.0f64; 4]; 4];
+        let mut g = [0.0f64; 4];
+        for i in 0..m {
+            for a in 0..4 {
+                g[a] += jac[i][a] * r0[i];
+                for b in 0..4 {
+                    jtj[a][b] += jac[i][a] * jac[i][b];
+                }
+            }
+        }
+        let mut improved = false;
+        for _ in 0..12 {
+            let mut a = nalgebra::Matrix4::<f64>::zeros();
+            for i in 0..4 {
+                for j in 0..4 {
+                    a[(i, j)] = jtj[i][j];
+                }
+                a[(i, i)] *= 1.0 + lambda;
+                a[(i, i)] += 1e-12;
+            }
+            let rhs = nalgebra::Vector4::new(-g[0], -g[1], -g[2], -g[3]);
+            let Some(step) = a.lu().solve(&rhs) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let xn = [
+                x[0] + step[0],
+                x[1] + step[1],
+                x[2] + step[2],
+                x[3] + step[3],
+            ];
+            let c1 = cost(&xn);
+            if c1 < c0 {
+                x = xn;
+                c0 = c1;
+                lambda = (lambda / 10.0).max(1e-9);
+                improved = true;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::render::{Backdrop, Lighting, Renderer, RobotPose, SceneConfig};
+
+    /// The S path's facade through a lens with a shifted principal point and barrel (or
+    /// pincushion) distortion, at the widest state, moved 5° either way in pan, 8° in tilt and
+    /// diagonally: the fit gives the focal length within 0.5 %, the principal point within 3 px
+    /// and k1 within 0.02 (issue 22's bounds), from a start 4 % off. Measured: f within 0.03 %,
+    /// the principal point within 2.1 px, k1 within 0.005 (smaller tilt moves left the principal
+    /// point's v 5 px off: its signal grows with the move).
+    #[test]
+    fn the_lens_comes_back_from_small_moves() {
+        for (seed, truth) in [
+            (
+                3,
+                LensAt {
+                    offset_px: [9.0, -6.0],
+                    k1: -0.07,
+                    k2: 0.0,
+                },
+            ),
+            (
+                4,
+                LensAt {
+                    offset_px: [-15.0, 12.0],
+                    k1: 0.05,
+                    k2: 0.0,
+                },
+            ),
+        ] {
+            lens_case(seed, truth);
+        }
+    }
+
+    fn lens_case(seed: u64, truth: LensAt) {
+        let (w, h) = (1280u32, 720u32);
+        let scene = SceneConfig {
+            width: w,
+            height: h,
+            ..SceneConfig::for_scene(Backdrop::Building, Lighting::Day)
+        };
+        let r = Renderer::new(scene, seed);
+        let hfov = 54f64.to_radians();
+        // The robot far away behind the camera: the frames show the scene only.
+        let robot = RobotPose::level([-500.0, 0.0, 0.0]);
+        let shot = |k: u64, pan: f64, tilt: f64| {
+            let v = CameraView {
+                pan,
+                tilt,
+                hfov,
+                width: w as f64,
+                height: h as f64,
+            };
+            r.render_through(k, &v, &v, &robot, &robot, 1.0, &truth)
+        };
+        let (p0, t0) = (0.0, 0.12);
+        let d = 5f64.to_radians();
+        let e = 8f64.to_radians();
+        let moves = [(d, 0.0), (-d, 0.0), (0.0, e), (0.0, -e), (d, e), (-d, -e)];
+        let i0 = shot(0, p0, t0);
+        let shots: Vec<RgbImage> = moves
+            .iter()
+            .enumerate()
+            .map(|(k, (dp, dt))| shot(k as u64 + 1, p0 + dp, t0 + dt))
+            .collect();
+        let pose = |image, pan_rad, tilt_rad| PosedFrame {
+            image,
+            pan_rad,
+            tilt_rad,
+        };
+        let pairs: Vec<(PosedFrame, PosedFrame)> = moves
+            .iter()
+            .zip(&shots)
+            .map(|((dp, dt), im)| (pose(&i0, p0, t0), pose(im, p0 + dp, t0 + dt)))
+            .collect();
+        // Start from a focal length 4 % off, as an uncalibrated table is.
+        let f_true = crate::geometry::focal_px(hfov, w as f64);
+        let got = fit(&pairs, f_true * 1.04).unwrap();
+        eprintln!("{got:?}, true f {f_true:.2}");
+        assert!(
+            (got.focal_px / f_true - 1.0).abs() < 0.005,
+            "{got:?} vs {f_true}"
+        );
+        let dp = (got.lens.offset_px[0] - truth.offset_px[0])
+            .hypot(got.lens.offset_px[1] - truth.offset_px[1]);
+        assert!(dp < 3.0, "{got:?} vs {truth:?}");
+        assert!(
+            (got.lens.k1 - truth.k1).abs() < 0.02,
+            "{got:?} vs {truth:?}"
+        );
+    }
+}
