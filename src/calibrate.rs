@@ -209,12 +209,35 @@ fn residuals(pairs: &[(&PosedFrame, &PosedFrame, Vec<Match>)], x: &P) -> Vec<f64
 /// pair: before and after a small known move), starting from the focal length `f0` (the
 /// configured HFOV's). Matches twice: once on the start's prediction, again on the fit's.
 pub fn fit(pairs: &[(PosedFrame, PosedFrame)], f0: f64) -> Result<Intrinsics, CalibrateError> {
+    fit_inner(pairs, [f0, 0.0, 0.0, 0.0], [true; 4])
+}
+
+/// The focal length alone, the lens held at `lens` (measured at a wider state): at a narrow state
+/// the principal point and the distortion barely move the pixels a small rotation moves, while
+/// the focal length sets the whole shift.
+pub fn fit_focal(
+    pairs: &[(PosedFrame, PosedFrame)],
+    f0: f64,
+    lens: &LensAt,
+) -> Result<Intrinsics, CalibrateError> {
+    fit_inner(
+        pairs,
+        [f0, lens.offset_px[0], lens.offset_px[1], lens.k1],
+        [true, false, false, false],
+    )
+}
+
+fn fit_inner(
+    pairs: &[(PosedFrame, PosedFrame)],
+    x0: P,
+    free: [bool; 4],
+) -> Result<Intrinsics, CalibrateError> {
     for (a, b) in pairs {
         if a.image.dimensions() != b.image.dimensions() {
             return Err(CalibrateError::Size);
         }
     }
-    let mut x: P = [f0, 0.0, 0.0, 0.0];
+    let mut x: P = x0;
     let mut last = (0, 0.0);
     for _round in 0..2 {
         let (f, l) = unpack(&x);
@@ -226,7 +249,7 @@ pub fn fit(pairs: &[(PosedFrame, PosedFrame)], f0: f64) -> Result<Intrinsics, Ca
         if n < 12 {
             return Err(CalibrateError::TooFewMatches(n));
         }
-        x = solve(&matched, x);
+        x = solve(&matched, x, free);
         // One pass of outlier rejection: residuals beyond 3× the median go.
         let r = residuals(&matched, &x);
         let mut mags: Vec<f64> = r.chunks(2).map(|c| c[0].hypot(c[1])).collect();
@@ -248,7 +271,7 @@ pub fn fit(pairs: &[(PosedFrame, PosedFrame)], f0: f64) -> Result<Intrinsics, Ca
                 (a, b, ms)
             })
             .collect();
-        x = solve(&kept, x);
+        x = solve(&kept, x, free);
         mags = residuals(&kept, &x)
             .chunks(2)
             .map(|c| c[0].hypot(c[1]))
@@ -266,7 +289,7 @@ pub fn fit(pairs: &[(PosedFrame, PosedFrame)], f0: f64) -> Result<Intrinsics, Ca
 }
 
 /// Levenberg–Marquardt on the four parameters.
-fn solve(matched: &[(&PosedFrame, &PosedFrame, Vec<Match>)], mut x: P) -> P {
+fn solve(matched: &[(&PosedFrame, &PosedFrame, Vec<Match>)], mut x: P, free: [bool; 4]) -> P {
     let cost = |x: &P| residuals(matched, x).iter().map(|r| r * r).sum::<f64>();
     let mut c0 = cost(&x);
     let mut lambda = 1e-3;
@@ -275,7 +298,7 @@ fn solve(matched: &[(&PosedFrame, &PosedFrame, Vec<Match>)], mut x: P) -> P {
         let m = r0.len();
         let steps = [1e-3 * x[0].abs().max(1.0), 1e-2, 1e-2, 1e-5];
         let mut jac = vec![[0.0f64; 4]; m];
-        for k in 0..4 {
+        for k in (0..4).filter(|&k| free[k]) {
             let mut xp = x;
             xp[k] += steps[k];
             let mut xm = x;
@@ -303,7 +326,8 @@ fn solve(matched: &[(&PosedFrame, &PosedFrame, Vec<Match>)], mut x: P) -> P {
                     a[(i, j)] = jtj[i][j];
                 }
                 a[(i, i)] *= 1.0 + lambda;
-                a[(i, i)] += 1e-12;
+                // A held parameter has no column: its step is zero.
+                a[(i, i)] += if free[i] { 1e-12 } else { 1.0 };
             }
             let rhs = nalgebra::Vector4::new(-g[0], -g[1], -g[2], -g[3]);
             let Some(step) = a.lu().solve(&rhs) else {
@@ -366,6 +390,69 @@ mod tests {
         ] {
             lens_case(seed, truth);
         }
+    }
+
+    /// At the narrowest state (8.59°) with the moves scaled to its view (0.8° in pan, 1.3° in
+    /// tilt), the lens held at the wide state's (2 px off, as measured there): the focal length
+    /// within 0.5 % from a start 4 % off (measured: 0.02 %).
+    #[test]
+    fn the_focal_length_of_a_narrow_state_comes_back() {
+        let (w, h) = (1280u32, 720u32);
+        let scene = SceneConfig {
+            width: w,
+            height: h,
+            ..SceneConfig::for_scene(Backdrop::Building, Lighting::Day)
+        };
+        let r = Renderer::new(scene, 5);
+        let hfov = 8.59f64.to_radians();
+        let truth = LensAt {
+            offset_px: [9.0, -6.0],
+            k1: -0.07,
+            k2: 0.0,
+        };
+        let robot = RobotPose::level([-500.0, 0.0, 0.0]);
+        let shot = |k: u64, pan: f64, tilt: f64| {
+            let v = CameraView {
+                pan,
+                tilt,
+                hfov,
+                width: w as f64,
+                height: h as f64,
+            };
+            r.render_through(k, &v, &v, &robot, &robot, 1.0, &truth)
+        };
+        let (p0, t0) = (0.02, 0.1);
+        let (d, e) = (hfov / 10.0, hfov / 6.5);
+        let moves = [(d, 0.0), (-d, 0.0), (0.0, e), (0.0, -e)];
+        let i0 = shot(0, p0, t0);
+        let shots: Vec<RgbImage> = moves
+            .iter()
+            .enumerate()
+            .map(|(k, (dp, dt))| shot(k as u64 + 1, p0 + dp, t0 + dt))
+            .collect();
+        let pose = |image, pan_rad, tilt_rad| PosedFrame {
+            image,
+            pan_rad,
+            tilt_rad,
+        };
+        let pairs: Vec<(PosedFrame, PosedFrame)> = moves
+            .iter()
+            .zip(&shots)
+            .map(|((dp, dt), im)| (pose(&i0, p0, t0), pose(im, p0 + dp, t0 + dt)))
+            .collect();
+        let f_true = crate::geometry::focal_px(hfov, w as f64);
+        // The wide state's measurement is about 2 px off in the principal point.
+        let held = LensAt {
+            offset_px: [7.0, -5.6],
+            ..truth
+        };
+        let got = fit_focal(&pairs, f_true * 0.96, &held).unwrap();
+        eprintln!("{got:?}, true f {f_true:.2}");
+        assert!(
+            (got.focal_px / f_true - 1.0).abs() < 0.005,
+            "{got:?} vs {f_true}"
+        );
+        assert_eq!(got.lens, held);
     }
 
     fn lens_case(seed: u64, truth: LensAt) {
