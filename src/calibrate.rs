@@ -170,6 +170,97 @@ fn match_pair(a: &PosedFrame, b: &PosedFrame, f: f64, l: &LensAt) -> Vec<Match> 
     out
 }
 
+/// How far the head turned in pan between two frames, from the image: each patch matched between
+/// them (no prediction: the shift must stay within the search, 14 px) divided by how far a pan
+/// moves that pixel (the rotation model at the head's tilt, so off-centre patches count right),
+/// the median of those. For the latency measurement, where the head pans slowly.
+pub fn image_pan_shift(a: &RgbImage, b: &RgbImage, focal_px: f64, tilt_rad: f64) -> Option<f64> {
+    let still = |image| PosedFrame {
+        image,
+        pan_rad: 0.0,
+        tilt_rad,
+    };
+    let (pa, pb) = (still(a), still(b));
+    let ms = match_pair(&pa, &pb, focal_px, &LensAt::default());
+    if ms.len() < 8 {
+        return None;
+    }
+    let eps = 1e-4;
+    let va = view(&pa, focal_px);
+    let vb = CameraView { pan: eps, ..va };
+    let mut per: Vec<f64> = ms
+        .iter()
+        .filter_map(|(p, q)| {
+            let moved = predict(*p, focal_px, &LensAt::default(), &va, &vb)?;
+            let du_per_rad = (moved.0 - p.0) / eps;
+            (du_per_rad.abs() > 1.0).then(|| (q.0 - p.0) / du_per_rad)
+        })
+        .collect();
+    if per.len() < 8 {
+        return None;
+    }
+    per.sort_by(f64::total_cmp);
+    Some(per[per.len() / 2])
+}
+
+/// The video latency: the lag at which the pan angle the images show (`frames`: arrival time,
+/// cumulative pan from [`image_pan_shift`]) best matches the pan the position replies report
+/// (`replies`: time, pan), searched from 0 to `max_lag_s` by least squares over the lag with a
+/// free offset, refined to a fraction of a millisecond by a parabola through the best three.
+/// The head must move during the recording (a commanded start and stop); `None` when it did not.
+pub fn latency_by_xcorr(
+    replies: &[(f64, f64)],
+    frames: &[(f64, f64)],
+    max_lag_s: f64,
+) -> Option<f64> {
+    if replies.len() < 4 || frames.len() < 4 {
+        return None;
+    }
+    let pan_at = |t: f64| -> Option<f64> {
+        let i = replies.partition_point(|r| r.0 <= t);
+        if i == 0 || i >= replies.len() {
+            return None;
+        }
+        let (a, b) = (replies[i - 1], replies[i]);
+        Some(a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
+    };
+    let cost = |lag: f64| -> Option<f64> {
+        let d: Vec<f64> = frames
+            .iter()
+            .filter_map(|&(t, img)| pan_at(t - lag).map(|p| img - p))
+            .collect();
+        if d.len() < frames.len() / 2 {
+            return None;
+        }
+        let m = d.iter().sum::<f64>() / d.len() as f64;
+        Some(d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / d.len() as f64)
+    };
+    let step = 0.001;
+    let costs: Vec<(f64, f64)> = (0..=(max_lag_s / step) as usize)
+        .filter_map(|k| cost(k as f64 * step).map(|c| (k as f64 * step, c)))
+        .collect();
+    let (i, _) = costs
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1 .1.total_cmp(&b.1 .1))?;
+    // Flat: the head did not move.
+    let spread = costs.iter().map(|c| c.1).fold(f64::MIN, f64::max) - costs[i].1;
+    if spread <= 1e-12 {
+        return None;
+    }
+    let lag = costs[i].0;
+    if i == 0 || i + 1 >= costs.len() {
+        return Some(lag);
+    }
+    let (m, z, p) = (costs[i - 1].1, costs[i].1, costs[i + 1].1);
+    let d = m - 2.0 * z + p;
+    Some(if d > 0.0 {
+        lag + 0.5 * step * (m - p) / d
+    } else {
+        lag
+    })
+}
+
 /// [f, principal offset u, v, k1].
 type P = [f64; 4];
 
@@ -453,6 +544,93 @@ mod tests {
             "{got:?} vs {f_true}"
         );
         assert_eq!(got.lens, held);
+    }
+
+    /// A head that starts panning at 6°/s and stops (accelerating at 150°/s²), its position
+    /// replies every 40 ms with 0.01° of noise, frames every 40 ms arriving 137 ms after their
+    /// exposure with the image's pan 0.005° noisy: the latency comes back within 15 ms (issue 22's
+    /// bound; measured within 1 ms). A still head gives none.
+    #[test]
+    fn the_video_latency_comes_back_from_a_start_and_a_stop() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let g = Normal::new(0.0, 1.0).unwrap();
+        let (v, acc) = (6f64.to_radians(), 150f64.to_radians());
+        let speed = |t: f64| {
+            if t < 1.0 {
+                0.0
+            } else if t < 3.0 {
+                ((t - 1.0) * acc).min(v)
+            } else {
+                (v - (t - 3.0) * acc).max(0.0)
+            }
+        };
+        // Integrate the pan on a fine grid.
+        let dt = 1e-4;
+        let pan: Vec<f64> = (0..50_000)
+            .scan(0.0, |p, k| {
+                *p += speed(k as f64 * dt) * dt;
+                Some(*p)
+            })
+            .collect();
+        let pan_at = |t: f64| pan[((t / dt) as usize).min(pan.len() - 1)];
+        let replies: Vec<(f64, f64)> = (0..110)
+            .map(|k| {
+                let t = 0.013 + 0.04 * k as f64;
+                (t, pan_at(t) + 0.01f64.to_radians() * g.sample(&mut rng))
+            })
+            .collect();
+        let latency = 0.137;
+        let frames: Vec<(f64, f64)> = (0..100)
+            .map(|k| {
+                let t = 0.2 + 0.04 * k as f64;
+                (
+                    t + latency,
+                    pan_at(t) + 0.005f64.to_radians() * g.sample(&mut rng),
+                )
+            })
+            .collect();
+        let got = latency_by_xcorr(&replies, &frames, 0.3).unwrap();
+        eprintln!("latency {got:.4} s, true {latency}");
+        assert!((got - latency).abs() < 0.015, "{got}");
+        let still: Vec<(f64, f64)> = replies.iter().map(|r| (r.0, 0.0)).collect();
+        let still_frames: Vec<(f64, f64)> = frames.iter().map(|f| (f.0, 0.0)).collect();
+        assert_eq!(latency_by_xcorr(&still, &still_frames, 0.3), None);
+    }
+
+    /// The image's pan between two renders of the facade 0.3° apart, at the widest state: within
+    /// 0.01° (measured: 0.0003°, a fifth of a pixel's worth).
+    #[test]
+    fn the_image_shows_how_far_the_head_panned() {
+        let (w, h) = (1280u32, 720u32);
+        let scene = SceneConfig {
+            width: w,
+            height: h,
+            ..SceneConfig::for_scene(Backdrop::Building, Lighting::Day)
+        };
+        let r = Renderer::new(scene, 6);
+        let hfov = 54f64.to_radians();
+        let robot = RobotPose::level([-500.0, 0.0, 0.0]);
+        let shot = |k: u64, pan: f64| {
+            let v = CameraView {
+                pan,
+                tilt: 0.1,
+                hfov,
+                width: w as f64,
+                height: h as f64,
+            };
+            r.render(k, &v, &v, &robot, &robot)
+        };
+        let d = 0.3f64.to_radians();
+        let f = crate::geometry::focal_px(hfov, w as f64);
+        let got = image_pan_shift(&shot(0, 0.0), &shot(1, d), f, 0.1).unwrap();
+        eprintln!("image pan {:.4}° for 0.3°", got.to_degrees());
+        assert!(
+            (got - d).abs() < 0.01f64.to_radians(),
+            "{}",
+            got.to_degrees()
+        );
     }
 
     fn lens_case(seed: u64, truth: LensAt) {
