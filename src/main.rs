@@ -8,7 +8,7 @@
 mod cli;
 
 use clap::{Parser, Subcommand};
-use cli::{bench, camera, detect, service, sim, survey, synth};
+use cli::{bench, calibrate, camera, detect, service, sim, survey, synth};
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -51,6 +51,9 @@ enum Command {
     /// Solve the camera's position, heading and mount level from the ring held at surveyed points
     /// (a points CSV and the trajectory log of that time); prints the [site] keys.
     Survey(survey::SurveyArgs),
+    /// Measure the camera's HFOV per zoom state, principal point, distortion and video latency
+    /// through its own protocol and capture, from small moves at texture; prints the keys.
+    Calibrate(calibrate::CalibrateArgs),
 }
 
 fn main() -> ExitCode {
@@ -67,5 +70,6 @@ fn main() -> ExitCode {
         Command::CheckConfig(a) => service::check_config(a),
         Command::CaptureCheck(a) => service::capture_check(a),
         Command::Survey(a) => survey::survey(a),
+        Command::Calibrate(a) => calibrate::calibrate(a),
     }
 }

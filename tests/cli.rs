@@ -6,7 +6,7 @@ use util::*;
 
 #[test]
 fn help_on_every_command() {
-    let commands: [&[&str]; 15] = [
+    let commands: [&[&str]; 16] = [
         &[],
         &["sim"],
         &["detect"],
@@ -22,6 +22,7 @@ fn help_on_every_command() {
         &["check-config"],
         &["capture-check"],
         &["survey"],
+        &["calibrate"],
     ];
     for command in commands {
         let args: Vec<&str> = command.iter().copied().chain(["--help"]).collect();

@@ -2,6 +2,7 @@
 //! library, prints, and maps errors to the exit codes documented in `main.rs`.
 
 pub mod bench;
+pub mod calibrate;
 pub mod camera;
 pub mod detect;
 pub mod service;

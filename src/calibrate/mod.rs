@@ -4,6 +4,8 @@
 //! and the distortion, so patches matched between the frames (normalised cross-correlation with a
 //! sub-pixel peak) fix those by least squares. No target is needed.
 
+pub mod drive;
+
 use crate::geometry::CameraView;
 use crate::lens::LensAt;
 use crate::types::RgbImage;
@@ -39,6 +41,8 @@ pub enum CalibrateError {
     TooFewMatches(usize),
     #[error("frames of different sizes")]
     Size,
+    #[error("{0}")]
+    Camera(String),
 }
 
 fn gray(img: &RgbImage) -> Vec<f32> {

@@ -1,0 +1,279 @@
+//! `ptzloc calibrate`'s procedure: the camera driven through its own protocol client and the
+//! frames taken through the service's own capture, state by state, then the video latency.
+
+use super::{
+    fit, fit_focal, image_pan_shift, latency_by_xcorr, CalibrateError, Intrinsics, PosedFrame,
+};
+use crate::capture::FrameSource;
+use crate::clock::Clock;
+use crate::lens::LensAt;
+use crate::ptz::{PtzCamera, PtzCommand, PtzReport};
+use crate::types::RgbImage;
+use std::time::Duration;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// The configured HFOV of every zoom state, widest first (the start of each fit).
+    pub hfov_rad: Vec<f64>,
+    /// Where the camera looks while it measures (at texture: a facade, trees).
+    pub home_pan_rad: f64,
+    pub home_tilt_rad: f64,
+    /// A frame counts once the head has been still this long (the video path's latency and the
+    /// exposure, with room).
+    pub settle_s: f64,
+    /// The pan rate of the latency measurement (slow enough that consecutive frames overlap).
+    pub latency_rate_rad_s: f64,
+    /// Give up on a head that does not get where it was sent within this.
+    pub move_timeout_s: f64,
+}
+
+impl Plan {
+    pub fn new(hfov_rad: Vec<f64>, home_pan_rad: f64, home_tilt_rad: f64) -> Self {
+        Plan {
+            hfov_rad,
+            home_pan_rad,
+            home_tilt_rad,
+            settle_s: 0.4,
+            latency_rate_rad_s: 1f64.to_radians(),
+            move_timeout_s: 30.0,
+        }
+    }
+}
+
+/// One zoom state's result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateResult {
+    pub state: u8,
+    /// The zoom position the camera reported once there (units of zoom states).
+    pub zoom_pos: f64,
+    pub hfov_rad: f64,
+    pub fit: Intrinsics,
+}
+
+/// The whole calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibration {
+    pub states: Vec<StateResult>,
+    /// The lens, measured at the widest state and held for the others.
+    pub lens: LensAt,
+    pub video_latency_s: Option<f64>,
+    /// Seconds of camera time the procedure took.
+    pub camera_s: f64,
+}
+
+fn err(s: String) -> CalibrateError {
+    CalibrateError::Camera(s)
+}
+
+/// Polls until the head stands still where it was sent (within 0.05° of `target`, at `zoom`'s
+/// state within 0.02): every reply over at least 0.2 s within 0.001° of the first (a move's
+/// creeping end would tilt the fit at a narrow state, where the moves are a degree).
+fn wait_still(
+    cam: &mut dyn PtzCamera,
+    clock: &dyn Clock,
+    target: Option<(f64, f64)>,
+    zoom: Option<u8>,
+    timeout_s: f64,
+) -> Result<PtzReport, CalibrateError> {
+    let deadline = clock.now() + timeout_s;
+    let still = 0.001f64.to_radians();
+    let near = 0.05f64.to_radians();
+    let mut first: Option<PtzReport> = None;
+    loop {
+        let r = cam
+            .query()
+            .map_err(|e| err(format!("position query: {e}")))?;
+        let there = target
+            .is_none_or(|(p, t)| (r.pan_rad - p).abs() < near && (r.tilt_rad - t).abs() < near)
+            && zoom.is_none_or(|z| (r.zoom_pos - z as f64).abs() < 0.02);
+        let same = |a: &PtzReport| {
+            (r.pan_rad - a.pan_rad).abs() < still
+                && (r.tilt_rad - a.tilt_rad).abs() < still
+                && (r.zoom_pos - a.zoom_pos).abs() < 1e-3
+        };
+        match first {
+            Some(f) if there && same(&f) => {
+                if r.t_s - f.t_s >= 0.2 {
+                    return Ok(r);
+                }
+            }
+            _ => first = there.then_some(r),
+        }
+        if clock.now() > deadline {
+            return Err(err(format!(
+                "the head did not settle within {timeout_s} s (last pan {:.3}°, tilt {:.3}°, zoom {:.2})",
+                r.pan_rad.to_degrees(),
+                r.tilt_rad.to_degrees(),
+                r.zoom_pos
+            )));
+        }
+        clock.sleep_until(clock.now() + cam.min_interval_s().max(0.02));
+    }
+}
+
+/// The first frame that arrived at least `settle_s` after now.
+fn frame_after(
+    src: &mut dyn FrameSource,
+    clock: &dyn Clock,
+    settle_s: f64,
+) -> Result<RgbImage, CalibrateError> {
+    let after = clock.now() + settle_s;
+    let deadline = after + 10.0;
+    loop {
+        match src.next_frame(Duration::from_millis(500)) {
+            Ok(Some(f)) if f.t_s >= after => return Ok(f.image.into_rgb()),
+            Ok(_) => {}
+            Err(e) => return Err(err(format!("capture: {e}"))),
+        }
+        if clock.now() > deadline {
+            return Err(err("no frame from the source within 10 s".into()));
+        }
+    }
+}
+
+/// Runs the calibration: for each zoom state, six small moves about the home pose (a tenth of
+/// the view in pan, a seventh in tilt, and both), a frame before and after each; at the widest
+/// state the focal length, principal point and k1, at the others the focal length with that
+/// lens; then the video latency from a slow pan's start and stop. `progress` gets a line per step.
+pub fn run(
+    src: &mut dyn FrameSource,
+    cam: &mut dyn PtzCamera,
+    clock: &dyn Clock,
+    plan: &Plan,
+    mut progress: impl FnMut(&str),
+) -> Result<Calibration, CalibrateError> {
+    let t_start = clock.now();
+    let home = (plan.home_pan_rad, plan.home_tilt_rad);
+    let mut lens: Option<LensAt> = None;
+    let mut states = Vec::new();
+    let n = plan.hfov_rad.len();
+    for (k, &hfov) in plan.hfov_rad.iter().enumerate() {
+        let left = if k == 0 {
+            String::new()
+        } else {
+            let per = (clock.now() - t_start) / k as f64;
+            format!(", about {:.0} s left", per * (n - k) as f64)
+        };
+        progress(&format!("zoom state {} of {n}{left}", k + 1));
+        cam.command(PtzCommand::Zoom { state: k as u8 })
+            .map_err(|e| err(format!("zoom: {e}")))?;
+        cam.command(PtzCommand::PanTiltAbsolute {
+            pan_rad: home.0,
+            tilt_rad: home.1,
+        })
+        .map_err(|e| err(format!("move: {e}")))?;
+        let at_home = wait_still(cam, clock, Some(home), Some(k as u8), plan.move_timeout_s)?;
+        let a = frame_after(src, clock, plan.settle_s)?;
+        let (d, e) = (hfov / 10.8, hfov / 6.75);
+        let mut shots = Vec::new();
+        for (dp, dt) in [(d, 0.0), (-d, 0.0), (0.0, e), (0.0, -e), (d, e), (-d, -e)] {
+            let target = (home.0 + dp, home.1 + dt);
+            cam.command(PtzCommand::PanTiltAbsolute {
+                pan_rad: target.0,
+                tilt_rad: target.1,
+            })
+            .map_err(|e| err(format!("move: {e}")))?;
+            let r = wait_still(cam, clock, Some(target), None, plan.move_timeout_s)?;
+            shots.push((frame_after(src, clock, plan.settle_s)?, r));
+        }
+        let pose = |image, r: &PtzReport| PosedFrame {
+            image,
+            pan_rad: r.pan_rad,
+            tilt_rad: r.tilt_rad,
+        };
+        let pairs: Vec<(PosedFrame, PosedFrame)> = shots
+            .iter()
+            .map(|(im, r)| (pose(&a, &at_home), pose(im, r)))
+            .collect();
+        let f0 = crate::geometry::focal_px(hfov, a.width() as f64);
+        let got = match &lens {
+            None => fit(&pairs, f0)?,
+            Some(l) => fit_focal(&pairs, f0, l)?,
+        };
+        lens.get_or_insert(got.lens);
+        let r = StateResult {
+            state: k as u8,
+            zoom_pos: at_home.zoom_pos,
+            hfov_rad: got.hfov_rad(a.width() as f64),
+            fit: got,
+        };
+        progress(&format!(
+            "  state {k}: HFOV {:.3}° (configured {:.3}°), {} patches, {:.2} px RMS",
+            r.hfov_rad.to_degrees(),
+            hfov.to_degrees(),
+            got.matches,
+            got.rms_px
+        ));
+        states.push(r);
+    }
+    // The latency, at the widest state: a slow pan started and stopped, the replies' pan against
+    // the images'.
+    progress("video latency: a slow pan at the widest state");
+    cam.command(PtzCommand::Zoom { state: 0 })
+        .map_err(|e| err(format!("zoom: {e}")))?;
+    cam.command(PtzCommand::PanTiltAbsolute {
+        pan_rad: home.0,
+        tilt_rad: home.1,
+    })
+    .map_err(|e| err(format!("move: {e}")))?;
+    wait_still(cam, clock, Some(home), Some(0), plan.move_timeout_s)?;
+    let f_wide = states[0].fit.focal_px;
+    // Frames kept 0.2 s apart at least (a slow pan moves the image a few pixels in that), their
+    // shifts computed after the recording so that the matching does not hold up the capture.
+    let mut replies: Vec<(f64, f64)> = Vec::new();
+    let mut kept: Vec<(f64, RgbImage)> = Vec::new();
+    let t0 = clock.now();
+    let mut started = false;
+    let mut stopped = false;
+    while clock.now() < t0 + 4.0 {
+        let now = clock.now() - t0;
+        if !started && now >= 1.0 {
+            cam.command(PtzCommand::PanTiltRate {
+                pan_rad_s: plan.latency_rate_rad_s,
+                tilt_rad_s: 0.0,
+            })
+            .map_err(|e| err(format!("rate: {e}")))?;
+            started = true;
+        }
+        if started && !stopped && now >= 2.5 {
+            cam.command(PtzCommand::Stop)
+                .map_err(|e| err(format!("stop: {e}")))?;
+            stopped = true;
+        }
+        let r = cam
+            .query()
+            .map_err(|e| err(format!("position query: {e}")))?;
+        replies.push((r.t_s, r.pan_rad));
+        if let Ok(Some(f)) = src.next_frame(Duration::from_millis(20)) {
+            if kept.last().is_none_or(|(t, _)| f.t_s - t >= 0.2) && kept.len() < 40 {
+                kept.push((f.t_s, f.image.into_rgb()));
+            }
+        }
+    }
+    let mut frames = Vec::new();
+    let mut image_pan = 0.0;
+    for (i, (t, im)) in kept.iter().enumerate() {
+        if i > 0 {
+            match image_pan_shift(&kept[i - 1].1, im, f_wide, home.1) {
+                Some(s) => image_pan += s,
+                None => {
+                    frames.clear();
+                    break;
+                }
+            }
+        }
+        frames.push((*t, image_pan));
+    }
+    if !stopped {
+        let _ = cam.command(PtzCommand::Stop);
+    }
+    replies.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let video_latency_s = latency_by_xcorr(&replies, &frames, 0.5);
+    Ok(Calibration {
+        states,
+        lens: lens.unwrap_or_default(),
+        video_latency_s,
+        camera_s: clock.now() - t_start,
+    })
+}

@@ -1,0 +1,127 @@
+//! `ptzloc calibrate`: the camera's HFOV per zoom state, principal point, distortion and video
+//! latency, measured through the service's own capture and PTZ code (issue 22 item 3).
+
+use super::{fail, print, EXIT_CANTCREAT, EXIT_CONFIG, EXIT_FAILURE, EXIT_USAGE};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub(crate) struct CalibrateArgs {
+    /// The configuration `run` reads: its [source] and [camera] are what is calibrated, its [zoom]
+    /// table the start of each state's fit.
+    #[arg(long, value_name = "FILE.toml")]
+    config: PathBuf,
+    /// Where the camera looks while it measures, degrees (pan positive left, tilt up): at
+    /// texture, a facade or trees, not sky.
+    #[arg(long, value_name = "PAN_DEG,TILT_DEG", value_parser = parse_pair, allow_negative_numbers = true)]
+    home: (f64, f64),
+    /// Write the measured keys here (a TOML fragment to paste into the configuration).
+    #[arg(long, value_name = "FILE.toml")]
+    out: Option<PathBuf>,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_pair(s: &str) -> Result<(f64, f64), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected PAN_DEG,TILT_DEG, e.g. 0,8"))?;
+    let p = |v: &str| {
+        v.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite() && x.abs() <= 360.0)
+            .ok_or_else(|| format!("{v:?}: a number of degrees, -360 to 360"))
+    };
+    Ok((p(a)?, p(b)?))
+}
+
+pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
+    use ptzloc::calibrate::drive::{self, Plan};
+    use ptzloc::clock::{Clock, MonotonicClock};
+    let cfg = match ptzloc::config::load(&a.config) {
+        Ok(c) => c,
+        Err(e) => return fail(EXIT_CONFIG, e),
+    };
+    let clock: std::sync::Arc<dyn Clock> = std::sync::Arc::new(MonotonicClock::new());
+    let built = match ptzloc::service::source::build_source(&cfg, clock.clone()) {
+        Ok(b) => b,
+        Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    let (mut src, Some(mut cam)) = (built.source, built.camera) else {
+        return fail(
+            EXIT_USAGE,
+            "the configuration drives no camera (a replay): calibrate needs [source] kind = \"v4l2\" or \"sim\"",
+        );
+    };
+    let plan = Plan::new(
+        cfg.zoom.hfov_rad.clone(),
+        a.home.0.to_radians(),
+        a.home.1.to_radians(),
+    );
+    let quiet = a.json;
+    let got = match drive::run(src.as_mut(), cam.as_mut(), clock.as_ref(), &plan, |l| {
+        if !quiet {
+            eprintln!("{l}");
+        }
+    }) {
+        Ok(c) => c,
+        Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    let list = |v: Vec<String>| v.join(", ");
+    let hfov: Vec<String> = got
+        .states
+        .iter()
+        .map(|s| format!("{:.3}", s.hfov_rad.to_degrees()))
+        .collect();
+    let mut fragment = format!(
+        "# ptzloc calibrate: {} zoom states in {:.0} s of camera time\n[zoom]\nhfov_deg = [{}]\n\n[lens]\nprincipal_offset_px = [{:.2}, {:.2}]\nk1 = {:.4}\nk2 = 0.0\n",
+        got.states.len(),
+        got.camera_s,
+        list(hfov),
+        got.lens.offset_px[0],
+        got.lens.offset_px[1],
+        got.lens.k1
+    );
+    match got.video_latency_s {
+        Some(l) => fragment.push_str(&format!("\n[camera]\nvideo_latency_s = {l:.3}\n")),
+        None => fragment.push_str(
+            "\n# [camera] video_latency_s: not measured (the slow pan's frames did not overlap)\n",
+        ),
+    }
+    if let Some(out) = &a.out {
+        if let Err(e) = std::fs::write(out, &fragment) {
+            return fail(EXIT_CANTCREAT, format!("{}: {e}", out.display()));
+        }
+    }
+    if a.json {
+        let v = serde_json::json!({
+            "states": got.states.iter().map(|s| serde_json::json!({
+                "state": s.state,
+                "zoom_pos": s.zoom_pos,
+                "hfov_deg": s.hfov_rad.to_degrees(),
+                "patches": s.fit.matches,
+                "rms_px": s.fit.rms_px,
+            })).collect::<Vec<_>>(),
+            "principal_offset_px": got.lens.offset_px,
+            "k1": got.lens.k1,
+            "video_latency_s": got.video_latency_s,
+            "camera_s": got.camera_s,
+        });
+        return print(&format!("{v}\n"));
+    }
+    let mut table = String::from("state  zoom pos  HFOV °   configured °  patches  RMS px\n");
+    for (s, c) in got.states.iter().zip(&cfg.zoom.hfov_rad) {
+        table.push_str(&format!(
+            "{:>5}  {:>8.3}  {:>7.3}  {:>12.3}  {:>7}  {:>6.2}\n",
+            s.state,
+            s.zoom_pos,
+            s.hfov_rad.to_degrees(),
+            c.to_degrees(),
+            s.fit.matches,
+            s.fit.rms_px
+        ));
+    }
+    print(&format!("{table}\n{fragment}"))
+}
