@@ -487,35 +487,54 @@ mod tests {
         }
     }
 
+    /// The S path's facade, rendered at 1280×720 with the robot far behind the camera (the frames
+    /// show the scene only), through `lens`, at a pan and tilt.
+    struct Facade {
+        r: Renderer,
+        hfov: f64,
+    }
+
+    impl Facade {
+        const W: u32 = 1280;
+
+        fn new(seed: u64, hfov_deg: f64) -> Self {
+            let scene = SceneConfig {
+                width: Self::W,
+                height: 720,
+                ..SceneConfig::for_scene(Backdrop::Building, Lighting::Day)
+            };
+            Facade {
+                r: Renderer::new(scene, seed),
+                hfov: hfov_deg.to_radians(),
+            }
+        }
+
+        fn shot(&self, k: u64, pan: f64, tilt: f64, lens: &LensAt) -> RgbImage {
+            let v = CameraView {
+                pan,
+                tilt,
+                hfov: self.hfov,
+                width: Self::W as f64,
+                height: 720.0,
+            };
+            let robot = RobotPose::level([-500.0, 0.0, 0.0]);
+            self.r.render_through(k, &v, &v, &robot, &robot, 1.0, lens)
+        }
+    }
+
     /// At the narrowest state (8.59°) with the moves scaled to its view (0.8° in pan, 1.3° in
     /// tilt), the lens held at the wide state's (2 px off, as measured there): the focal length
     /// within 0.5 % from a start 4 % off (measured: 0.02 %).
     #[test]
     fn the_focal_length_of_a_narrow_state_comes_back() {
-        let (w, h) = (1280u32, 720u32);
-        let scene = SceneConfig {
-            width: w,
-            height: h,
-            ..SceneConfig::for_scene(Backdrop::Building, Lighting::Day)
-        };
-        let r = Renderer::new(scene, 5);
-        let hfov = 8.59f64.to_radians();
+        let facade = Facade::new(5, 8.59);
+        let (w, hfov) = (Facade::W, facade.hfov);
         let truth = LensAt {
             offset_px: [9.0, -6.0],
             k1: -0.07,
             k2: 0.0,
         };
-        let robot = RobotPose::level([-500.0, 0.0, 0.0]);
-        let shot = |k: u64, pan: f64, tilt: f64| {
-            let v = CameraView {
-                pan,
-                tilt,
-                hfov,
-                width: w as f64,
-                height: h as f64,
-            };
-            r.render_through(k, &v, &v, &robot, &robot, 1.0, &truth)
-        };
+        let shot = |k: u64, pan: f64, tilt: f64| facade.shot(k, pan, tilt, &truth);
         let (p0, t0) = (0.02, 0.1);
         let (d, e) = (hfov / 10.0, hfov / 6.5);
         let moves = [(d, 0.0), (-d, 0.0), (0.0, e), (0.0, -e)];
@@ -607,25 +626,9 @@ mod tests {
     /// 0.01° (measured: 0.0003°, a fifth of a pixel's worth).
     #[test]
     fn the_image_shows_how_far_the_head_panned() {
-        let (w, h) = (1280u32, 720u32);
-        let scene = SceneConfig {
-            width: w,
-            height: h,
-            ..SceneConfig::for_scene(Backdrop::Building, Lighting::Day)
-        };
-        let r = Renderer::new(scene, 6);
-        let hfov = 54f64.to_radians();
-        let robot = RobotPose::level([-500.0, 0.0, 0.0]);
-        let shot = |k: u64, pan: f64| {
-            let v = CameraView {
-                pan,
-                tilt: 0.1,
-                hfov,
-                width: w as f64,
-                height: h as f64,
-            };
-            r.render(k, &v, &v, &robot, &robot)
-        };
+        let facade = Facade::new(6, 54.0);
+        let (w, hfov) = (Facade::W, facade.hfov);
+        let shot = |k: u64, pan: f64| facade.shot(k, pan, 0.1, &LensAt::default());
         let d = 0.3f64.to_radians();
         let f = crate::geometry::focal_px(hfov, w as f64);
         let got = image_pan_shift(&shot(0, 0.0), &shot(1, d), f, 0.1).unwrap();
@@ -638,26 +641,9 @@ mod tests {
     }
 
     fn lens_case(seed: u64, truth: LensAt) {
-        let (w, h) = (1280u32, 720u32);
-        let scene = SceneConfig {
-            width: w,
-            height: h,
-            ..SceneConfig::for_scene(Backdrop::Building, Lighting::Day)
-        };
-        let r = Renderer::new(scene, seed);
-        let hfov = 54f64.to_radians();
-        // The robot far away behind the camera: the frames show the scene only.
-        let robot = RobotPose::level([-500.0, 0.0, 0.0]);
-        let shot = |k: u64, pan: f64, tilt: f64| {
-            let v = CameraView {
-                pan,
-                tilt,
-                hfov,
-                width: w as f64,
-                height: h as f64,
-            };
-            r.render_through(k, &v, &v, &robot, &robot, 1.0, &truth)
-        };
+        let facade = Facade::new(seed, 54.0);
+        let (w, hfov) = (Facade::W, facade.hfov);
+        let shot = |k: u64, pan: f64, tilt: f64| facade.shot(k, pan, tilt, &truth);
         let (p0, t0) = (0.0, 0.12);
         let d = 5f64.to_radians();
         let e = 8f64.to_radians();

@@ -1061,7 +1061,7 @@ fn per_state_list(
     states: usize,
     width: usize,
 ) -> Result<Vec<Vec<f64>>, Invalid> {
-    let shown = shorten_value(v);
+    let shown = v.to_string();
     let allowed = || {
         if width == 1 {
             format!("a number, or a list of {states} numbers (one per zoom state)")
@@ -1092,10 +1092,6 @@ fn per_state_list(
     Ok(list)
 }
 
-fn shorten_value(v: &toml::Value) -> String {
-    v.to_string()
-}
-
 impl RawLens {
     /// Principal points near the centre, |k1|, |k2| ≤ 1, and a radial map that
     /// stays invertible out to the frame's corners at every state's field of view.
@@ -1123,7 +1119,7 @@ impl RawLens {
                 return Err(Invalid::new(
                     "lens",
                     "principal_offset_px",
-                    shorten_value(v),
+                    v.to_string(),
                     format!(
                         "pixels from the frame's centre, at most a quarter of the frame ({} across, {} down)",
                         w / 4.0,
@@ -1143,7 +1139,7 @@ impl RawLens {
                 return Err(Invalid::new(
                     "lens",
                     key,
-                    shorten_value(v),
+                    v.to_string(),
                     "numbers from -1 to 1",
                 ));
             }
