@@ -40,10 +40,13 @@ say "tests under qemu-aarch64 (the runner in .cargo/config.toml)"
 # OpenCV, Butterworth against scipy, the CNN in tract against onnxruntime's golden outputs, the
 # command line, capture conversion). Left out, as timing-bound under emulation: tests/sim.rs and
 # tests/ptz.rs (closed loops on loopback sockets with wall-clock timeouts) and tests/service.rs
-# (real-time rendering); they run natively in the main test step.
+# (real-time rendering); they run natively in the main test step. Also left out: the calibration's
+# image matching on rendered frames (calibrate::tests::the_lens…, 6 s natively, minutes emulated),
+# arithmetic the simulator comparison below already holds to x86's.
 PTZLOC_TEST_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu" \
   cargo test -q --release --features v4l2 --target "$T" --lib \
-  --test ellipse_fit --test butterworth --test cnn --test golden --test cli --test capture
+  --test ellipse_fit --test butterworth --test cnn --test golden --test cli --test capture \
+  -- --skip calibrate::tests::the_lens_comes_back_from_small_moves
 
 say "the same simulator run on aarch64 and x86"
 x86=${1:-target/debug/ptzloc}

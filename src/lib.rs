@@ -12,6 +12,7 @@ pub mod detect;
 pub mod estimate;
 pub mod geometry;
 pub mod lens;
+pub mod lsq;
 pub mod output;
 pub mod pipeline;
 pub mod ptz;

@@ -15,7 +15,7 @@
 
 use crate::geometry::{self, Vec3};
 use crate::lens::Mount;
-use nalgebra::{DMatrix, DVector, Matrix3};
+use nalgebra::Matrix3;
 
 /// One surveyed point and what the camera saw of the ring held there.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -266,65 +266,13 @@ pub fn solve(obs: &[Observation]) -> Result<Survey, SurveyError> {
     if obs.len() < 4 {
         return Err(SurveyError::TooFew(obs.len()));
     }
-    let mut x = start(obs)?;
-    let cost = |x: &Params| residuals(obs, x).iter().map(|r| r * r).sum::<f64>();
-    let mut c0 = cost(&x);
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    for it in 0..100 {
-        iterations = it + 1;
-        let r0 = residuals(obs, &x);
-        let m = r0.len();
-        let mut j = DMatrix::zeros(m, 6);
-        for k in 0..6 {
-            let h = if k < 3 { 1e-4 } else { 1e-6 };
-            let mut xp = x;
-            xp[k] += h;
-            let mut xm = x;
-            xm[k] -= h;
-            let (rp, rm) = (residuals(obs, &xp), residuals(obs, &xm));
-            for i in 0..m {
-                j[(i, k)] = (rp[i] - rm[i]) / (2.0 * h);
-            }
-        }
-        let jt = j.transpose();
-        let jtj = &jt * &j;
-        let g = &jt * DVector::from_vec(r0);
-        // Levenberg–Marquardt: damped steps, the damping relaxed after each success.
-        let mut improved = false;
-        for _ in 0..20 {
-            let mut a = jtj.clone();
-            for k in 0..6 {
-                a[(k, k)] *= 1.0 + lambda;
-                a[(k, k)] += 1e-12;
-            }
-            let Some(step) = a.lu().solve(&(-&g)) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let mut xn = x;
-            for k in 0..6 {
-                xn[k] += step[k];
-            }
-            let c1 = cost(&xn);
-            if c1 < c0 {
-                let small = step.iter().take(3).all(|s| s.abs() < 1e-7)
-                    && step.iter().skip(3).all(|s| s.abs() < 1e-9);
-                x = xn;
-                c0 = c1;
-                lambda = (lambda / 10.0).max(1e-9);
-                improved = true;
-                if small {
-                    return Ok(finish(obs, &x, iterations));
-                }
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
-    }
+    let x0 = start(obs)?;
+    let (x, iterations) = crate::lsq::Lm::<6>::new(100).minimise(
+        x0,
+        |x| residuals(obs, x),
+        |_| [1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6],
+        |dx| dx[..3].iter().all(|s| s.abs() < 1e-7) && dx[3..].iter().all(|s| s.abs() < 1e-9),
+    );
     // The problem must fix all six unknowns: a flat direction of JᵀJ means it does not.
     let r = residuals(obs, &x);
     if r.iter().any(|v| !v.is_finite()) {

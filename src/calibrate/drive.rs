@@ -244,7 +244,10 @@ pub fn run(
         let r = cam
             .query()
             .map_err(|e| err(format!("position query: {e}")))?;
-        replies.push((r.t_s, r.pan_rad));
+        // A Panasonic zoom reading carries the last pan, not a new one.
+        if r.has_pan_tilt {
+            replies.push((r.t_s, r.pan_rad));
+        }
         if let Ok(Some(f)) = src.next_frame(Duration::from_millis(20)) {
             if kept.last().is_none_or(|(t, _)| f.t_s - t >= 0.2) && kept.len() < 40 {
                 kept.push((f.t_s, f.image.into_rgb()));

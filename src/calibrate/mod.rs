@@ -384,72 +384,16 @@ fn fit_inner(
 }
 
 /// Levenberg–Marquardt on the four parameters.
-fn solve(matched: &[(&PosedFrame, &PosedFrame, Vec<Match>)], mut x: P, free: [bool; 4]) -> P {
-    let cost = |x: &P| residuals(matched, x).iter().map(|r| r * r).sum::<f64>();
-    let mut c0 = cost(&x);
-    let mut lambda = 1e-3;
-    for _ in 0..50 {
-        let r0 = residuals(matched, &x);
-        let m = r0.len();
-        let steps = [1e-3 * x[0].abs().max(1.0), 1e-2, 1e-2, 1e-5];
-        let mut jac = vec![[0.0f64; 4]; m];
-        for k in (0..4).filter(|&k| free[k]) {
-            let mut xp = x;
-            xp[k] += steps[k];
-            let mut xm = x;
-            xm[k] -= steps[k];
-            let (rp, rm) = (residuals(matched, &xp), residuals(matched, &xm));
-            for i in 0..m {
-                jac[i][k] = (rp[i] - rm[i]) / (2.0 * steps[k]);
-            }
-        }
-        let mut jtj = [[0.0f64; 4]; 4];
-        let mut g = [0.0f64; 4];
-        for i in 0..m {
-            for a in 0..4 {
-                g[a] += jac[i][a] * r0[i];
-                for b in 0..4 {
-                    jtj[a][b] += jac[i][a] * jac[i][b];
-                }
-            }
-        }
-        let mut improved = false;
-        for _ in 0..12 {
-            let mut a = nalgebra::Matrix4::<f64>::zeros();
-            for i in 0..4 {
-                for j in 0..4 {
-                    a[(i, j)] = jtj[i][j];
-                }
-                a[(i, i)] *= 1.0 + lambda;
-                // A held parameter has no column: its step is zero.
-                a[(i, i)] += if free[i] { 1e-12 } else { 1.0 };
-            }
-            let rhs = nalgebra::Vector4::new(-g[0], -g[1], -g[2], -g[3]);
-            let Some(step) = a.lu().solve(&rhs) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let xn = [
-                x[0] + step[0],
-                x[1] + step[1],
-                x[2] + step[2],
-                x[3] + step[3],
-            ];
-            let c1 = cost(&xn);
-            if c1 < c0 {
-                x = xn;
-                c0 = c1;
-                lambda = (lambda / 10.0).max(1e-9);
-                improved = true;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved {
-            break;
-        }
-    }
-    x
+fn solve(matched: &[(&PosedFrame, &PosedFrame, Vec<Match>)], x: P, free: [bool; 4]) -> P {
+    let mut lm = crate::lsq::Lm::<4>::new(50);
+    lm.free = free;
+    lm.minimise(
+        x,
+        |x| residuals(matched, x),
+        |x| [1e-3 * x[0].abs().max(1.0), 1e-2, 1e-2, 1e-5],
+        |_| false,
+    )
+    .0
 }
 
 #[cfg(test)]

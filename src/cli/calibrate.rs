@@ -8,9 +8,10 @@ use std::process::ExitCode;
 #[derive(clap::Args)]
 pub(crate) struct CalibrateArgs {
     /// The configuration `run` reads: its [source] and [camera] are what is calibrated, its [zoom]
-    /// table the start of each state's fit.
-    #[arg(long, value_name = "FILE.toml")]
-    config: PathBuf,
+    /// table the start of each state's fit. Several are layered as `run --config A --config B`
+    /// does.
+    #[arg(long, value_name = "FILE.toml", required = true)]
+    config: Vec<PathBuf>,
     /// Where the camera looks while it measures, degrees (pan positive left, tilt up): at
     /// texture, a facade or trees, not sky.
     #[arg(long, value_name = "PAN_DEG,TILT_DEG", value_parser = parse_pair, allow_negative_numbers = true)]
@@ -40,7 +41,7 @@ fn parse_pair(s: &str) -> Result<(f64, f64), String> {
 pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
     use ptzloc::calibrate::drive::{self, Plan};
     use ptzloc::clock::{Clock, MonotonicClock};
-    let cfg = match ptzloc::config::load(&a.config) {
+    let cfg = match ptzloc::config::load_layered(&a.config) {
         Ok(c) => c,
         Err(e) => return fail(EXIT_CONFIG, e),
     };
@@ -70,6 +71,14 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
         Err(e) => return fail(EXIT_FAILURE, e),
     };
     let list = |v: Vec<String>| v.join(", ");
+    // The protocol positions the camera reported at each state (the configured table's, or the
+    // protocol's even spread), where the camera speaks a protocol.
+    let positions: Option<Vec<u32>> = zoom_scale(&cfg).map(|z| {
+        got.states
+            .iter()
+            .map(|s| z.position_of(s.zoom_pos))
+            .collect()
+    });
     let hfov: Vec<String> = got
         .states
         .iter()
@@ -84,11 +93,20 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
         got.lens.offset_px[1],
         got.lens.k1
     );
+    fragment.push_str("\n[camera]\n");
+    match &positions {
+        Some(p) => fragment.push_str(&format!(
+            "# the zoom position the camera reported at each state\nzoom_positions = [{}]\n",
+            list(p.iter().map(|x| x.to_string()).collect())
+        )),
+        None => {
+            fragment.push_str("# zoom_positions: the camera speaks no protocol (url = \"sim\")\n")
+        }
+    }
     match got.video_latency_s {
-        Some(l) => fragment.push_str(&format!("\n[camera]\nvideo_latency_s = {l:.3}\n")),
-        None => fragment.push_str(
-            "\n# [camera] video_latency_s: not measured (the slow pan's frames did not overlap)\n",
-        ),
+        Some(l) => fragment.push_str(&format!("video_latency_s = {l:.3}\n")),
+        None => fragment
+            .push_str("# video_latency_s: not measured (the slow pan's frames did not overlap)\n"),
     }
     if let Some(out) = &a.out {
         if let Err(e) = std::fs::write(out, &fragment) {
@@ -100,6 +118,7 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
             "states": got.states.iter().map(|s| serde_json::json!({
                 "state": s.state,
                 "zoom_pos": s.zoom_pos,
+                "zoom_position": positions.as_ref().map(|p| p[s.state as usize]),
                 "hfov_deg": s.hfov_rad.to_degrees(),
                 "patches": s.fit.matches,
                 "rms_px": s.fit.rms_px,
@@ -111,17 +130,46 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
         });
         return print(&format!("{v}\n"));
     }
-    let mut table = String::from("state  zoom pos  HFOV °   configured °  patches  RMS px\n");
+    let mut table =
+        String::from("state  zoom pos  position  HFOV °   configured °  patches  RMS px\n");
     for (s, c) in got.states.iter().zip(&cfg.zoom.hfov_rad) {
+        let p = positions
+            .as_ref()
+            .map_or("-".into(), |p| p[s.state as usize].to_string());
         table.push_str(&format!(
-            "{:>5}  {:>8.3}  {:>7.3}  {:>12.3}  {:>7}  {:>6.2}\n",
+            "{:>5}  {:>8.3}  {:>8}  {:>7.3}  {:>12.3}  {:>7}  {:>6.2}\n",
             s.state,
             s.zoom_pos,
+            p,
             s.hfov_rad.to_degrees(),
             c.to_degrees(),
             s.fit.matches,
             s.fit.rms_px
         ));
     }
-    print(&format!("{table}\n{fragment}"))
+    print(&format!(
+        "{table}camera time: {:.0} s\n\n{fragment}",
+        got.camera_s
+    ))
+}
+
+/// The zoom scale the camera's protocol client uses: `[camera] zoom_positions`, else the
+/// protocol's even spread; none for the in-process head (`url = "sim"`).
+fn zoom_scale(cfg: &ptzloc::config::Config) -> Option<ptzloc::ptz::scale::ZoomScale> {
+    use ptzloc::ptz::scale::{ProtocolScale, ZoomScale};
+    let n = cfg.zoom.hfov_rad.len();
+    if let Some(p) = &cfg.camera.zoom_positions {
+        return Some(ZoomScale {
+            positions: p.clone(),
+        });
+    }
+    let url = cfg.camera.url.as_str();
+    let url = url.strip_prefix("emulated:").unwrap_or(url);
+    if url.starts_with("panasonic") {
+        Some(ProtocolScale::panasonic_he40(n).zoom)
+    } else if url.starts_with("visca") {
+        Some(ProtocolScale::visca_sony(n).zoom)
+    } else {
+        None
+    }
 }

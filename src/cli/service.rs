@@ -47,9 +47,11 @@ pub(crate) struct CaptureCheckArgs {
 #[derive(clap::Args)]
 pub(crate) struct RunArgs {
     /// The configuration file. Without it: $PTZLOC_CONFIG, then /boot/firmware/ptzloc.toml, then
-    /// /etc/ptzloc/ptzloc.toml; none found exits 78 (never the simulator by default).
+    /// /etc/ptzloc/ptzloc.toml; none found exits 78 (never the simulator by default). Given more
+    /// than once, each later file's keys replace the earlier ones' (a calibration or survey
+    /// fragment laid over the base).
     #[arg(long, value_name = "FILE")]
-    config: Option<PathBuf>,
+    config: Vec<PathBuf>,
     /// Also write every processed frame (JPEG) and frames.jsonl (time, pose) to DIR; replay it
     /// with [source] kind = "files".
     #[arg(long, value_name = "DIR")]
@@ -61,8 +63,9 @@ pub(crate) struct RunArgs {
 
 #[derive(clap::Args)]
 pub(crate) struct CheckConfigArgs {
-    /// The configuration file to check.
-    file: PathBuf,
+    /// The configuration file to check; several are layered as `run --config A --config B` does.
+    #[arg(required = true, num_args = 1.., value_name = "FILE")]
+    files: Vec<PathBuf>,
     /// Print the resolved values as JSON (radians, absolute paths) instead of the input TOML.
     #[arg(long)]
     json: bool,
@@ -154,17 +157,21 @@ pub(crate) fn run_service(a: RunArgs, started: std::time::Instant) -> ExitCode {
         log::log(log::Level::Error, &format!("configuration: {e}"));
         ExitCode::from(EXIT_CONFIG)
     };
-    let path = match ptzloc::config::find(a.config.as_deref()) {
-        Ok(p) => p,
-        Err(e) => return config_err(&e),
+    let paths = match a.config.is_empty() {
+        false => a.config,
+        true => match ptzloc::config::find(None) {
+            Ok(p) => vec![p],
+            Err(e) => return config_err(&e),
+        },
     };
-    let cfg = match ptzloc::config::load(&path) {
+    let cfg = match ptzloc::config::load_layered(&paths) {
         Ok(c) => c,
         Err(e) => return config_err(&e),
     };
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
     log::log(
         log::Level::Info,
-        &format!("configuration {}", path.display()),
+        &format!("configuration {}", names.join(" + ")),
     );
     let opts = service::RunOptions {
         record: a.record,
@@ -181,7 +188,7 @@ pub(crate) fn run_service(a: RunArgs, started: std::time::Instant) -> ExitCode {
 }
 
 pub(crate) fn check_config(a: CheckConfigArgs) -> ExitCode {
-    let cfg = match ptzloc::config::load(&a.file) {
+    let cfg = match ptzloc::config::load_layered(&a.files) {
         Ok(c) => c,
         Err(e) => return fail(EXIT_CONFIG, e),
     };
@@ -193,6 +200,7 @@ pub(crate) fn check_config(a: CheckConfigArgs) -> ExitCode {
             Err(e) => return fail(EXIT_FAILURE, e),
         }
     };
-    println!("# {}: valid\n{text}", a.file.display());
+    let names: Vec<String> = a.files.iter().map(|p| p.display().to_string()).collect();
+    println!("# {}: valid\n{text}", names.join(" + "));
     ExitCode::SUCCESS
 }

@@ -32,9 +32,10 @@ pub(crate) struct SimArgs {
     cnn: CnnArgs,
     /// The configuration `ptzloc run` reads: the same pipeline is built from it ([detect],
     /// [controller], [marker], [zoom], [filter], the camera link), [source] kind = "sim" sets
-    /// the scenario, seed, rate and size; the sections a simulation does not use are named.
+    /// the scenario, seed, rate and size; the sections a simulation does not use are named. Given
+    /// more than once, each later file's keys replace the earlier ones' (as `run`).
     #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
+    config: Vec<PathBuf>,
     /// The filter that feeds outputs (the report always shows every chain) [default: apf, or the
     /// configuration's [filter] kind].
     #[arg(long, value_enum)]
@@ -94,16 +95,23 @@ pub(crate) struct SimArgs {
 
 pub(crate) fn sim(a: SimArgs) -> ExitCode {
     use ptzloc::sim::configured;
-    let (mut cfg, applied) = match &a.config {
-        Some(p) => match ptzloc::config::load(p) {
+    let configured = !a.config.is_empty();
+    let (mut cfg, applied) = match configured {
+        true => match ptzloc::config::load_layered(&a.config) {
             Ok(c) => {
-                let text = std::fs::read_to_string(p).unwrap_or_default();
-                let applied = configured::from_config(&c, &configured::written_keys(&text));
+                let mut written = Vec::new();
+                for p in &a.config {
+                    let text = std::fs::read_to_string(p).unwrap_or_default();
+                    written.extend(configured::written_keys(&text));
+                }
+                written.sort();
+                written.dedup();
+                let applied = configured::from_config(&c, &written);
                 (c, applied)
             }
             Err(e) => return fail(EXIT_CONFIG, e),
         },
-        None => (
+        false => (
             ptzloc::config::Config::default(),
             configured::FromConfig::default(),
         ),
@@ -143,15 +151,15 @@ pub(crate) fn sim(a: SimArgs) -> ExitCode {
     }
     // The command line, else the configuration, else the simulator's own defaults (the CNN
     // drives; the eccentricity-aware APF feeds the outputs).
-    let detector = match (a.detector, &a.config) {
+    let detector = match (a.detector, configured) {
         (Some(d), _) => d.kind(),
-        (None, Some(_)) => cfg.detect.detector,
-        (None, None) => DetectorKind::Cnn,
+        (None, true) => cfg.detect.detector,
+        (None, false) => DetectorKind::Cnn,
     };
-    let output_filter = match (a.filter, &a.config) {
+    let output_filter = match (a.filter, configured) {
         (Some(f), _) => f.filter(),
-        (None, Some(_)) => cfg.filter.kind,
-        (None, None) => RangeFilter::ApfEccentric,
+        (None, true) => cfg.filter.kind,
+        (None, false) => RangeFilter::ApfEccentric,
     };
     let camera_truth = match (a.camera_error, &cfg.sim_camera_truth) {
         (Some(seed), _) => Some(ptzloc::sim::truth::CameraTruth::draw(&cfg, seed)),

@@ -16,9 +16,10 @@ pub(crate) struct SurveyArgs {
     /// estimates.jsonl).
     #[arg(long, value_name = "FILE.jsonl")]
     log: PathBuf,
-    /// The configuration the log was made with (its [site] mount is taken out of the directions).
+    /// The configuration the log was made with (its [site] mount is taken out of the directions);
+    /// several are layered as `run --config A --config B` does.
     #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
+    config: Vec<PathBuf>,
     /// Write the [site] keys here (a fragment to paste into the configuration).
     #[arg(long, value_name = "FILE.toml")]
     out: Option<PathBuf>,
@@ -29,12 +30,12 @@ pub(crate) struct SurveyArgs {
 
 pub(crate) fn survey(a: SurveyArgs) -> ExitCode {
     use ptzloc::survey;
-    let cfg = match &a.config {
-        Some(p) => match ptzloc::config::load(p) {
+    let cfg = match a.config.is_empty() {
+        false => match ptzloc::config::load_layered(&a.config) {
             Ok(c) => c,
             Err(e) => return fail(EXIT_CONFIG, e),
         },
-        None => ptzloc::config::Config::default(),
+        true => ptzloc::config::Config::default(),
     };
     let read =
         |p: &PathBuf| std::fs::read_to_string(p).map_err(|e| format!("{}: {e}", p.display()));

@@ -279,6 +279,9 @@ pub struct ServiceConfig {
 #[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraTruthSpec {
+    /// Start from the camera `sim --camera-error SEED` draws; the other keys replace its values.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hfov_deg: Option<Vec<f64>>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -343,6 +346,15 @@ fn line_col(text: &str, offset: usize) -> (usize, usize) {
 /// (`filter.particles = 3`, or `cnn.model = …` under `[detect]`) and one-line inline tables
 /// (`filter = { particles = 3 }`) are placed too.
 fn locate(text: &str, section: &str, key: &str) -> (usize, usize) {
+    locate_in(text, section, key, true).unwrap_or((1, 1))
+}
+
+/// Where `key` of `[section]` is written, if it is.
+fn locate_exact(text: &str, section: &str, key: &str) -> Option<(usize, usize)> {
+    locate_in(text, section, key, false)
+}
+
+fn locate_in(text: &str, section: &str, key: &str, or_header: bool) -> Option<(usize, usize)> {
     let want = format!("{section}.{key}");
     let mut current = String::new();
     let mut header = None;
@@ -375,7 +387,7 @@ fn locate(text: &str, section: &str, key: &str) -> (usize, usize) {
         };
         let full = join(&current, k);
         if full == want {
-            return (i + 1, indent + 1);
+            return Some((i + 1, indent + 1));
         }
         if full == section {
             // An inline table: the key inside the braces.
@@ -384,10 +396,10 @@ fn locate(text: &str, section: &str, key: &str) -> (usize, usize) {
                 .find(|(j, _)| rest[j + key.len()..].trim_start().starts_with('='))
                 .map(|(j, _)| j);
             let column = at.map_or(indent, |j| line.len() - rest.len() + j);
-            return (i + 1, column + 1);
+            return Some((i + 1, column + 1));
         }
     }
-    header.unwrap_or((1, 1))
+    header.filter(|_| or_header)
 }
 
 /// The most of a value an error message echoes.
@@ -438,18 +450,21 @@ impl Invalid {
     }
 }
 
+/// A TOML error placed in its file.
+fn parse_error(text: &str, path: &Path, e: toml::de::Error) -> ConfigError {
+    let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
+    ConfigError::Parse {
+        path: path.to_path_buf(),
+        line,
+        column,
+        // The parser quotes the value it refused: bounded, like ours.
+        message: shorten(e.message().trim().to_string(), 4 * MAX_ECHO_CHARS),
+    }
+}
+
 /// Parses and validates configuration text; `path` names it in errors and anchors relative paths.
 pub fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
-    let r: raw::RawConfig = toml::from_str(text).map_err(|e| {
-        let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
-        ConfigError::Parse {
-            path: path.to_path_buf(),
-            line,
-            column,
-            // The parser quotes the value it refused: bounded, like ours.
-            message: shorten(e.message().trim().to_string(), 4 * MAX_ECHO_CHARS),
-        }
-    })?;
+    let r: raw::RawConfig = toml::from_str(text).map_err(|e| parse_error(text, path, e))?;
     let base = path.parent().unwrap_or(Path::new("."));
     r.validate(base).map_err(|e| {
         let (line, column) = locate(text, &e.section, &e.key);
@@ -468,6 +483,11 @@ pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 /// Reads and validates a configuration file: a regular file (not a FIFO or a device, which could
 /// block or never end) of at most [`MAX_CONFIG_BYTES`], in UTF-8.
 pub fn load(path: &Path) -> Result<Config, ConfigError> {
+    parse(&read_text(path)?, path)
+}
+
+/// A configuration file's text, read as [`load`] reads it.
+fn read_text(path: &Path) -> Result<String, ConfigError> {
     let io = |source| ConfigError::Io {
         path: path.to_path_buf(),
         source,
@@ -507,7 +527,83 @@ pub fn load(path: &Path) -> Result<Config, ConfigError> {
             message: "not UTF-8 text (a configuration file is UTF-8)".into(),
         }
     })?;
-    parse(&text, path)
+    Ok(text)
+}
+
+/// The most files one configuration is layered from (`--config A --config B …`).
+pub const MAX_LAYERS: usize = 8;
+
+/// Reads a configuration layered from several files (`--config base.toml --config
+/// calibration.toml`): each later file's keys replace the same keys of the earlier ones, table by
+/// table, so a fragment from `ptzloc calibrate` or `ptzloc survey` is laid over the base as it
+/// is. Each file is parsed on its own first (a syntax error or unknown key names its file and
+/// line); the merged whole is validated, and a bad value is placed in the last file that sets
+/// it. Relative paths resolve from the first file's folder.
+pub fn load_layered(paths: &[PathBuf]) -> Result<Config, ConfigError> {
+    match paths {
+        [] => Err(ConfigError::NotFound),
+        [one] => load(one),
+        _ if paths.len() > MAX_LAYERS => Err(ConfigError::Io {
+            path: paths[MAX_LAYERS].clone(),
+            source: std::io::Error::other(format!(
+                "{} configuration files; at most {MAX_LAYERS} are layered",
+                paths.len()
+            )),
+        }),
+        _ => {
+            let mut texts = Vec::with_capacity(paths.len());
+            let mut merged = toml::Table::new();
+            for p in paths {
+                let text = read_text(p)?;
+                // Alone first: the parser's errors carry this file's positions.
+                let _: raw::RawConfig =
+                    toml::from_str(&text).map_err(|e| parse_error(&text, p, e))?;
+                let table: toml::Table =
+                    toml::from_str(&text).map_err(|e| parse_error(&text, p, e))?;
+                merge_tables(&mut merged, table);
+                texts.push(text);
+            }
+            let last = paths.last().expect("two or more");
+            let r: raw::RawConfig =
+                toml::Value::Table(merged)
+                    .try_into()
+                    .map_err(|e: toml::de::Error| ConfigError::Parse {
+                        path: last.clone(),
+                        line: 1,
+                        column: 1,
+                        message: shorten(e.message().trim().to_string(), 4 * MAX_ECHO_CHARS),
+                    })?;
+            let base = paths[0].parent().unwrap_or(Path::new("."));
+            r.validate(base).map_err(|e| {
+                // The last file that writes the key, else the first (a default's consequence).
+                let at = paths
+                    .iter()
+                    .zip(&texts)
+                    .rev()
+                    .find_map(|(p, t)| locate_exact(t, &e.section, &e.key).map(|lc| (p, lc)));
+                let (path, (line, column)) =
+                    at.unwrap_or_else(|| (&paths[0], locate(&texts[0], &e.section, &e.key)));
+                ConfigError::Invalid {
+                    path: path.clone(),
+                    line,
+                    column,
+                    detail: Box::new(e),
+                }
+            })
+        }
+    }
+}
+
+/// `over` laid on `base`: tables merge key by key, any other value replaces.
+fn merge_tables(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge_tables(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
 }
 
 /// The configuration `ptzloc run` uses: `--config`, else `$PTZLOC_CONFIG`, else the first of

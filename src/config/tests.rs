@@ -430,3 +430,49 @@ fn the_protocol_units_and_the_limits_are_keys() {
         assert!(e.contains(key), "{extra:?}: {e}");
     }
 }
+
+#[test]
+fn layered_files_replace_key_by_key_and_a_bad_value_names_its_file() {
+    let dir = std::env::temp_dir().join(format!("ptzloc-layers-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let w = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let base = w(
+        "base.toml",
+        "[camera]\nvideo_latency_s = 0.05\nurl = \"sim\"\n[source]\nkind = \"sim\"\n\
+         [zoom]\nhfov_deg = [54, 30, 12]\n[filter]\nparticles = 300\n",
+    );
+    let cal = w(
+        "cal.toml",
+        "# ptzloc calibrate\n[zoom]\nhfov_deg = [55.1, 29.8, 12.2]\n[camera]\nvideo_latency_s = 0.12\n",
+    );
+    let c = load_layered(&[base.clone(), cal.clone()]).unwrap();
+    // The fragment's keys replace the base's; the base's other keys in the same tables stay.
+    assert!((c.camera.video_latency_s - 0.12).abs() < 1e-12);
+    assert_eq!(c.camera.url, "sim");
+    assert!((c.zoom.hfov_rad[1] - 29.8f64.to_radians()).abs() < 1e-12);
+    assert_eq!(c.filter.particles, 300);
+    // One file alone reads as `load` reads it.
+    assert_eq!(
+        load_layered(std::slice::from_ref(&base)).unwrap(),
+        load(&base).unwrap()
+    );
+    // A bad value is placed in the file that writes it; an unknown key in its own file.
+    let bad = w("bad.toml", "[camera]\n\nvideo_latency_s = 7\n");
+    let e = load_layered(&[base.clone(), bad]).unwrap_err().to_string();
+    assert!(
+        e.contains("bad.toml:3:1") && e.contains("video_latency_s"),
+        "{e}"
+    );
+    let typo = w("typo.toml", "[zoom]\nhfov_dg = [1]\n");
+    let e = load_layered(&[base.clone(), typo]).unwrap_err().to_string();
+    assert!(e.contains("typo.toml:2") && e.contains("hfov_dg"), "{e}");
+    // A fragment whose table no longer fits the base (a wrong count of states) is named too.
+    let short = w("short.toml", "[lens]\nk1 = [0, 0]\n");
+    let e = load_layered(&[base, short]).unwrap_err().to_string();
+    assert!(e.contains("short.toml:2") && e.contains("k1"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -386,24 +386,27 @@ impl PtzCamera for PanasonicCamera {
         let zoom_due = self.last_zoom.is_none()
             || now - self.last_zoom_t >= self.p.zoom_poll_s
             || (now < self.zoom_moving_until && self.read_zoom_next);
-        let t = now - self.p.position_age_s;
-        let (pan, tilt) = self.last_pan_tilt;
+        // A reply's position is `position_age_s` old when it arrives, after the pacing wait and the
+        // round trip: the stamp is taken then, not before (a paced query waits up to 130 ms).
         if zoom_due {
             let z = self.read_zoom()?;
+            let arrived = self.clock.now();
             if self.last_zoom.is_some_and(|old| (old - z).abs() < 1e-9)
-                && now >= self.zoom_moving_until - 4.0
+                && arrived >= self.zoom_moving_until - 4.0
             {
                 // Two equal readings a second after the command: the zoom has stopped.
                 self.zoom_moving_until = f64::NEG_INFINITY;
             }
             self.last_zoom = Some(z);
-            self.last_zoom_t = now;
+            self.last_zoom_t = arrived;
             self.read_zoom_next = false;
-            let mut r = PtzReport::full(t, pan, tilt, z);
+            let (pan, tilt) = self.last_pan_tilt;
+            let mut r = PtzReport::full(arrived - self.p.position_age_s, pan, tilt, z);
             r.has_pan_tilt = false;
             return Ok(r);
         }
         let (pan, tilt) = self.read_pan_tilt()?;
+        let t = self.clock.now() - self.p.position_age_s;
         self.last_pan_tilt = (pan, tilt);
         self.read_zoom_next = true;
         let mut r = PtzReport::full(t, pan, tilt, self.last_zoom.unwrap_or(0.0));

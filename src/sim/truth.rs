@@ -114,10 +114,16 @@ impl CameraTruth {
         }
     }
 
-    /// The configured camera with the keys `spec` gives replaced.
+    /// The configured camera, or the one its `seed` draws, with the keys `spec` gives replaced.
     pub fn from_spec(cfg: &Config, spec: &CameraTruthSpec) -> Self {
-        let mut t = Self::configured(cfg);
-        t.origin = "[sim.camera_truth]".into();
+        let mut t = match spec.seed {
+            Some(seed) => Self::draw(cfg, seed),
+            None => Self::configured(cfg),
+        };
+        t.origin = match spec.seed {
+            Some(seed) => format!("[sim.camera_truth] seed = {seed}"),
+            None => "[sim.camera_truth]".into(),
+        };
         if let Some(h) = &spec.hfov_deg {
             t.hfov_deg = h.clone();
         }
