@@ -24,6 +24,9 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 rustup target add "$T" >/dev/null 2>&1
 export BINDGEN_EXTRA_CLANG_ARGS_aarch64_unknown_linux_gnu="--sysroot=/usr/aarch64-linux-gnu"
+# No debug information in CI's cross build (the release profile keeps line tables for profiling on
+# the box): nothing here reads it, and tract's generics make it a large part of the build and link.
+export CARGO_PROFILE_RELEASE_DEBUG=0
 
 say "release build with V4L2 (linker and runner from .cargo/config.toml)"
 cargo build -q --release --features v4l2 --target "$T"

@@ -531,3 +531,46 @@ fn survey_solves_the_site_from_a_log_and_names_bad_input() {
     ]);
     assert_eq!(o.status.code(), Some(66), "{}", stderr(&o));
 }
+
+#[test]
+fn check_config_lays_a_calibration_fragment_over_the_base() {
+    let dir = TempDir::new("cli-layers");
+    let base = dir.file(
+        "base.toml",
+        "[camera]\nvideo_latency_s = 0.05\n[filter]\nparticles = 300\n",
+    );
+    let cal = dir.file(
+        "cal.toml",
+        "[camera]\nvideo_latency_s = 0.12\n[lens]\nk1 = -0.04\n",
+    );
+    let (b, c) = (base.to_str().unwrap(), cal.to_str().unwrap());
+    let o = ptzloc(&["check-config", b, c, "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(
+        stdout(&o)
+            .split_once('\n')
+            .map(|(_, json)| json)
+            .unwrap_or(""),
+    )
+    .unwrap();
+    // Within 1e-12 of what each file says: the fragment's latency, the base's particles.
+    assert!((v["camera"]["video_latency_s"].as_f64().unwrap() - 0.12).abs() < 1e-12);
+    assert_eq!(v["filter"]["particles"].as_u64(), Some(300));
+    assert!(
+        (v["lens"]["k1"][0].as_f64().unwrap() + 0.04).abs() < 1e-12,
+        "{}",
+        v["lens"]
+    );
+    // The other order: the base's latency wins.
+    let o = ptzloc(&["check-config", c, b, "--json"]);
+    assert!(
+        stdout(&o).contains("\"video_latency_s\": 0.05"),
+        "{}",
+        stdout(&o)
+    );
+    // A bad value in the fragment exits 78 naming the fragment.
+    let bad = dir.file("bad.toml", "[lens]\nk1 = 3\n");
+    let o = ptzloc(&["check-config", b, bad.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(78));
+    assert!(stderr(&o).contains("bad.toml:2"), "{}", stderr(&o));
+}

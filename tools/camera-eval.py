@@ -16,6 +16,7 @@ site`.
     python3 tools/camera-eval.py calibrate [--bin target/debug/ptzloc] [--seeds 1,2,3,4,5]
                                            [--protocols panasonic,visca-udp] [--work DIR]
     python3 tools/camera-eval.py spath [--seeds 1,2,3] [--work DIR]   (reuses calibrate's files)
+    python3 tools/camera-eval.py headline [--work DIR]   (every scenario, seed 1, calibrated)
 """
 import argparse, json, math, os, random, subprocess, sys, tempfile
 
@@ -107,7 +108,7 @@ def survey_mount(a, seed, cal):
             f.write(f"{name},{q[0]:.4f},{q[1]:.4f},{q[2]:.4f},{t0},{t1}\n")
     out = os.path.join(d, "run")
     sh([a.bin, "sim", "--trajectory", os.path.join(d, "path.csv"), "--camera-error", str(seed),
-        "--config", cal, "--detector", "cnn", "--filter", "apf-ecc", "--out", out, "--json", "-q"])
+        "--config", cal, "--detector", "cnn", "--filter", "apf", "--out", out, "--json", "-q"])
     sol = json.loads(sh([a.bin, "survey", "--points", os.path.join(d, "points.csv"), "--config", cal,
                          "--log", os.path.join(out, "estimates.jsonl"), "--json"]))
     # The survey's rotation, Rz(-heading) R_y(-pitch) R_x(roll), written as the mount's
@@ -142,7 +143,7 @@ def rot_inv(roll, pitch, v):
 
 
 def spath_row(a, extra):
-    rep = json.loads(sh([a.bin, "sim", "--detector", "cnn", "--filter", "apf-ecc", "--json", "-q"] + extra))
+    rep = json.loads(sh([a.bin, "sim", "--detector", "cnn", "--filter", "apf", "--json", "-q"] + extra))
     for row in rep["rows"]:
         if "ecc" in row["name"].lower() and "apf" in row["name"].lower():
             return row["err3d_median_m"], row["err3d_rmse_m"]
@@ -165,9 +166,27 @@ def spath(a):
               flush=True)
 
 
+def headline(a):
+    """The README's headline table: every scenario at seed 1 with the calibrated camera (the
+    fragments spath left), every chain's 3D RMSE."""
+    seed = 1
+    cal = os.path.join(a.work, f"cal-panasonic-{seed}.toml")
+    site = os.path.join(a.work, f"site-{seed}.toml")
+    for p in (cal, site):
+        if not os.path.exists(p):
+            sys.exit(f"{p}: run `camera-eval.py calibrate` and `spath` first")
+    for scen in ["s-path", "indoor-square", "indoor-dark", "outdoor-square"]:
+        rep = json.loads(sh([a.bin, "sim", "--scenario", scen, "--seed", str(seed), "--camera-error", str(seed),
+                             "--detector", "cnn", "--filter", "apf", "--config", cal, "--config", site,
+                             "--json", "-q"]))
+        rate = rep["detection"]["rate"]
+        cells = " | ".join(f"{r['err3d_rmse_m']:.3f}" if r["err3d_rmse_m"] is not None else "-" for r in rep["rows"])
+        print(f"| {scen} | {100*rate:.1f} % | {cells} |   ({', '.join(r['name'] for r in rep['rows'])})", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["calibrate", "spath"])
+    ap.add_argument("what", choices=["calibrate", "spath", "headline"])
     ap.add_argument("--bin", default="target/debug/ptzloc")
     ap.add_argument("--seeds", default=None)
     ap.add_argument("--protocols", default="panasonic,visca-udp")
@@ -177,9 +196,11 @@ def main():
     if a.what == "calibrate":
         a.seeds = a.seeds or "1,2,3,4,5"
         calibrate(a)
-    else:
+    elif a.what == "spath":
         a.seeds = a.seeds or "1,2,3"
         spath(a)
+    else:
+        headline(a)
 
 
 if __name__ == "__main__":

@@ -134,8 +134,9 @@ fn frame_after(
 
 /// Runs the calibration: for each zoom state, six small moves about the home pose (a tenth of
 /// the view in pan, a seventh in tilt, and both), a frame before and after each; at the widest
-/// state the focal length, principal point and k1, at the others the focal length with that
-/// lens; then the video latency from a slow pan's start and stop. `progress` gets a line per step.
+/// state twelve (the other diagonals and longer moves too) and the focal length, principal point
+/// and k1 fitted, at the others the focal length with that lens; then the video latency from a
+/// slow pan's start and stop. `progress` gets a line per step.
 pub fn run(
     src: &mut dyn FrameSource,
     cam: &mut dyn PtzCamera,
@@ -166,8 +167,23 @@ pub fn run(
         let at_home = wait_still(cam, clock, Some(home), Some(k as u8), plan.move_timeout_s)?;
         let a = frame_after(src, clock, plan.settle_s)?;
         let (d, e) = (hfov / 10.8, hfov / 6.75);
+        let mut moves = vec![(d, 0.0), (-d, 0.0), (0.0, e), (0.0, -e), (d, e), (-d, -e)];
+        if k == 0 {
+            // Where the principal point and k1 are fitted: six more, the other diagonals and
+            // longer moves, whose larger rotations bend the image's shift field more (on the
+            // rendered facade, a (−20, −19) px principal point came back within 0.7 px rather
+            // than 1.5).
+            moves.extend([
+                (d, -e),
+                (-d, e),
+                (1.8 * d, 0.0),
+                (-1.8 * d, 0.0),
+                (0.0, 1.5 * e),
+                (0.0, -1.5 * e),
+            ]);
+        }
         let mut shots = Vec::new();
-        for (dp, dt) in [(d, 0.0), (-d, 0.0), (0.0, e), (0.0, -e), (d, e), (-d, -e)] {
+        for (dp, dt) in moves {
             let target = (home.0 + dp, home.1 + dt);
             cam.command(PtzCommand::PanTiltAbsolute {
                 pan_rad: target.0,
@@ -208,8 +224,39 @@ pub fn run(
         states.push(r);
     }
     // The latency, at the widest state: a slow pan started and stopped, the replies' pan against
-    // the images'.
-    progress("video latency: a slow pan at the widest state");
+    // the images'. Tried again where the frames did not overlap (a stalled capture, a busy box).
+    let f_wide = states[0].fit.focal_px;
+    let mut video_latency_s = None;
+    for attempt in 1..=LATENCY_TRIES {
+        progress(&format!(
+            "video latency: a slow pan at the widest state (try {attempt} of {LATENCY_TRIES})"
+        ));
+        video_latency_s = latency_once(src, cam, clock, plan, f_wide)?;
+        if video_latency_s.is_some() {
+            break;
+        }
+    }
+    Ok(Calibration {
+        states,
+        lens: lens.unwrap_or_default(),
+        video_latency_s,
+        camera_s: clock.now() - t_start,
+    })
+}
+
+/// How often the latency's slow pan is tried before the fragment says it was not measured.
+const LATENCY_TRIES: usize = 3;
+
+/// One slow pan at the widest state from the home pose: its latency, or none where consecutive
+/// frames did not overlap.
+fn latency_once(
+    src: &mut dyn FrameSource,
+    cam: &mut dyn PtzCamera,
+    clock: &dyn Clock,
+    plan: &Plan,
+    f_wide: f64,
+) -> Result<Option<f64>, CalibrateError> {
+    let home = (plan.home_pan_rad, plan.home_tilt_rad);
     cam.command(PtzCommand::Zoom { state: 0 })
         .map_err(|e| err(format!("zoom: {e}")))?;
     cam.command(PtzCommand::PanTiltAbsolute {
@@ -218,7 +265,6 @@ pub fn run(
     })
     .map_err(|e| err(format!("move: {e}")))?;
     wait_still(cam, clock, Some(home), Some(0), plan.move_timeout_s)?;
-    let f_wide = states[0].fit.focal_px;
     // Frames kept 0.2 s apart at least (a slow pan moves the image a few pixels in that), their
     // shifts computed after the recording so that the matching does not hold up the capture.
     let mut replies: Vec<(f64, f64)> = Vec::new();
@@ -272,11 +318,36 @@ pub fn run(
         let _ = cam.command(PtzCommand::Stop);
     }
     replies.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let video_latency_s = latency_by_xcorr(&replies, &frames, 0.5);
-    Ok(Calibration {
-        states,
-        lens: lens.unwrap_or_default(),
-        video_latency_s,
-        camera_s: clock.now() - t_start,
-    })
+    Ok(latency_by_xcorr(&replies, &frames, 0.5))
+}
+
+/// The optional check with the ring at a measured distance: at each zoom state, pointed at
+/// `(pan_rad, tilt_rad)` where the ring is, one frame once the head stands still.
+pub fn ring_frames(
+    src: &mut dyn FrameSource,
+    cam: &mut dyn PtzCamera,
+    clock: &dyn Clock,
+    plan: &Plan,
+    pan_rad: f64,
+    tilt_rad: f64,
+    mut progress: impl FnMut(&str),
+) -> Result<Vec<RgbImage>, CalibrateError> {
+    let n = plan.hfov_rad.len();
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        progress(&format!("ring check: zoom state {} of {n}", k + 1));
+        cam.command(PtzCommand::Zoom { state: k as u8 })
+            .map_err(|e| err(format!("zoom: {e}")))?;
+        cam.command(PtzCommand::PanTiltAbsolute { pan_rad, tilt_rad })
+            .map_err(|e| err(format!("move: {e}")))?;
+        wait_still(
+            cam,
+            clock,
+            Some((pan_rad, tilt_rad)),
+            Some(k as u8),
+            plan.move_timeout_s,
+        )?;
+        out.push(frame_after(src, clock, plan.settle_s)?);
+    }
+    Ok(out)
 }

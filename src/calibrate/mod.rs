@@ -207,6 +207,21 @@ pub fn image_pan_shift(a: &RgbImage, b: &RgbImage, focal_px: f64, tilt_rad: f64)
     Some(per[per.len() / 2])
 }
 
+/// The ring check's range: Eq. (4) from the detected ellipse's major axis once the lens is taken
+/// out of it (as the localiser does), in a frame `width`×`height` at `hfov_rad`.
+pub fn ring_range(
+    e: &crate::types::Ellipse,
+    width: f64,
+    height: f64,
+    hfov_rad: f64,
+    lens: &LensAt,
+    diameter_m: f64,
+) -> f64 {
+    let f = crate::geometry::focal_px(hfov_rad, width);
+    let ideal = lens.ellipse_to_ideal(e, f, width, height);
+    crate::estimate::range::range_from_size(diameter_m, width, 2.0 * ideal.a, hfov_rad)
+}
+
 /// The video latency: the lag at which the pan angle the images show (`frames`: arrival time,
 /// cumulative pan from [`image_pan_shift`]) best matches the pan the position replies report
 /// (`replies`: time, pan), searched from 0 to `max_lag_s` by least squares over the lag with a
@@ -582,6 +597,34 @@ mod tests {
             "{}",
             got.to_degrees()
         );
+    }
+
+    /// A ring 10 m away seen by an ideal 54° camera at 1920 px comes back at 10 m (to 1e-9); a
+    /// barrel lens (k1 −0.1) shrinks a ring near the frame's edge, and taking it out changes the
+    /// range by more than 1 %.
+    #[test]
+    fn the_ring_checks_range_takes_the_lens_out() {
+        let (w, h, hfov) = (1920.0, 1080.0, 54f64.to_radians());
+        let f = crate::geometry::focal_px(hfov, w);
+        let e = crate::types::Ellipse {
+            u: 960.0,
+            v: 540.0,
+            a: f * 0.15 / 10.0,
+            b: f * 0.15 / 10.0,
+            phi: 0.0,
+        };
+        let r = ring_range(&e, w, h, hfov, &LensAt::default(), 0.3);
+        assert!((r - 10.0).abs() < 1e-9, "{r}");
+        let barrel = LensAt {
+            k1: -0.1,
+            ..LensAt::default()
+        };
+        let edge = crate::types::Ellipse { u: 1800.0, ..e };
+        let (plain, fixed) = (
+            ring_range(&edge, w, h, hfov, &LensAt::default(), 0.3),
+            ring_range(&edge, w, h, hfov, &barrel, 0.3),
+        );
+        assert!((fixed / plain - 1.0).abs() > 0.01, "{plain} {fixed}");
     }
 
     fn lens_case(seed: u64, truth: LensAt) {

@@ -16,6 +16,11 @@ pub(crate) struct CalibrateArgs {
     /// texture, a facade or trees, not sky.
     #[arg(long, value_name = "PAN_DEG,TILT_DEG", value_parser = parse_pair, allow_negative_numbers = true)]
     home: (f64, f64),
+    /// Then check the result on the ring held at a measured distance where the camera looks at
+    /// PAN_DEG,TILT_DEG (its centre, metres from the camera): the range at each zoom state with the
+    /// configured camera and with the calibrated one, against the distance.
+    #[arg(long, value_name = "PAN_DEG,TILT_DEG,DISTANCE_M", value_parser = parse_ring, allow_negative_numbers = true)]
+    ring_check: Option<(f64, f64, f64)>,
     /// Write the measured keys here (a TOML fragment to paste into the configuration).
     #[arg(long, value_name = "FILE.toml")]
     out: Option<PathBuf>,
@@ -36,6 +41,28 @@ fn parse_pair(s: &str) -> Result<(f64, f64), String> {
             .ok_or_else(|| format!("{v:?}: a number of degrees, -360 to 360"))
     };
     Ok((p(a)?, p(b)?))
+}
+
+fn parse_ring(s: &str) -> Result<(f64, f64, f64), String> {
+    let (pt, d) = s
+        .rsplit_once(',')
+        .ok_or_else(|| format!("{s:?}: expected PAN_DEG,TILT_DEG,DISTANCE_M, e.g. 0,7,10"))?;
+    let (p, t) = parse_pair(pt)?;
+    let d = d
+        .trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|d| d.is_finite() && (0.5..=500.0).contains(d))
+        .ok_or_else(|| format!("{d:?}: a distance of 0.5 to 500 m"))?;
+    Ok((p, t, d))
+}
+
+/// One zoom state of the ring check.
+struct RingRow {
+    state: usize,
+    a_px: Option<f64>,
+    configured_m: Option<f64>,
+    calibrated_m: Option<f64>,
 }
 
 pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
@@ -69,6 +96,63 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
     }) {
         Ok(c) => c,
         Err(e) => return fail(EXIT_FAILURE, e),
+    };
+    let ring = match a.ring_check {
+        None => None,
+        Some((pan, tilt, dist)) => {
+            let frames = match drive::ring_frames(
+                src.as_mut(),
+                cam.as_mut(),
+                clock.as_ref(),
+                &plan,
+                pan.to_radians(),
+                tilt.to_radians(),
+                |l| {
+                    if !quiet {
+                        eprintln!("{l}");
+                    }
+                },
+            ) {
+                Ok(f) => f,
+                Err(e) => return fail(EXIT_FAILURE, e),
+            };
+            let mut det = match ptzloc::detect::build(cfg.detect.detector, &cfg.detect) {
+                Ok(d) => d,
+                Err(e) => return fail(EXIT_FAILURE, e),
+            };
+            let mut rows = Vec::new();
+            for (k, img) in frames.into_iter().enumerate() {
+                let (w, h) = (img.width() as f64, img.height() as f64);
+                let pixels = ptzloc::capture::convert::Pixels::from(img);
+                let found = match ptzloc::pipeline::search::search_image(
+                    det.as_mut(),
+                    &pixels,
+                    &cfg.controller,
+                ) {
+                    Ok(d) => d,
+                    Err(e) => return fail(EXIT_FAILURE, e),
+                };
+                let range = |hfov: f64, lens: &ptzloc::lens::LensAt| {
+                    found.map(|d| {
+                        ptzloc::calibrate::ring_range(
+                            &d.ellipse,
+                            w,
+                            h,
+                            hfov,
+                            lens,
+                            cfg.marker_diameter_m,
+                        )
+                    })
+                };
+                rows.push(RingRow {
+                    state: k,
+                    a_px: found.map(|d| d.ellipse.a),
+                    configured_m: range(cfg.zoom.hfov_rad[k], &cfg.lens.at(k as f64)),
+                    calibrated_m: range(got.states[k].hfov_rad, &got.lens),
+                });
+            }
+            Some((dist, rows))
+        }
     };
     let list = |v: Vec<String>| v.join(", ");
     // The protocol positions the camera reported at each state (the configured table's, or the
@@ -127,6 +211,15 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
             "k1": got.lens.k1,
             "video_latency_s": got.video_latency_s,
             "camera_s": got.camera_s,
+            "ring_check": ring.as_ref().map(|(d, rows)| serde_json::json!({
+                "distance_m": d,
+                "states": rows.iter().map(|r| serde_json::json!({
+                    "state": r.state,
+                    "a_px": r.a_px,
+                    "range_configured_m": r.configured_m,
+                    "range_calibrated_m": r.calibrated_m,
+                })).collect::<Vec<_>>(),
+            })),
         });
         return print(&format!("{v}\n"));
     }
@@ -146,6 +239,25 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
             s.fit.matches,
             s.fit.rms_px
         ));
+    }
+    if let Some((d, rows)) = &ring {
+        let cell = |r: Option<f64>| {
+            r.map_or("not found".to_string(), |r| {
+                format!("{r:.3} m ({:+.2} %)", 100.0 * (r / d - 1.0))
+            })
+        };
+        table.push_str(&format!(
+            "\nring check at {d} m\nstate  a px     configured camera      calibrated camera\n"
+        ));
+        for r in rows {
+            table.push_str(&format!(
+                "{:>5}  {:>6}  {:>21}  {:>21}\n",
+                r.state,
+                r.a_px.map_or("-".into(), |a| format!("{a:.1}")),
+                cell(r.configured_m),
+                cell(r.calibrated_m)
+            ));
+        }
     }
     print(&format!(
         "{table}camera time: {:.0} s\n\n{fragment}",

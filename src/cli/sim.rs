@@ -130,7 +130,13 @@ pub(crate) fn sim(a: SimArgs) -> ExitCode {
         .clone()
         .or(applied.scenario.clone())
         .unwrap_or_else(|| "s-path".into());
-    let scenario = match &a.trajectory {
+    // The command line's scenario or trajectory, else the file's trajectory, else a scenario.
+    let trajectory = match (&a.trajectory, &a.scenario) {
+        (Some(p), _) => Some(p.clone()),
+        (None, Some(_)) => None,
+        (None, None) => applied.trajectory.clone(),
+    };
+    let scenario = match &trajectory {
         Some(p) => Scenario::from_csv(p),
         None => Scenario::builtin(&scenario_name, seed),
     };

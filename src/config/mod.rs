@@ -84,6 +84,8 @@ pub enum SourceConfig {
     /// The built-in simulator, rendering in real time against its own virtual PTZ head.
     Sim {
         scenario: String,
+        /// `[source] trajectory`: a CSV flown instead of the scenario (absolute).
+        trajectory: Option<PathBuf>,
         seed: u64,
         fps: f64,
         width: u32,

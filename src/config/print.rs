@@ -103,6 +103,7 @@ fn source(s: &SourceConfig) -> RawSource {
     match s.clone() {
         SourceConfig::Sim {
             scenario,
+            trajectory,
             seed,
             fps,
             width,
@@ -111,7 +112,8 @@ fn source(s: &SourceConfig) -> RawSource {
             faults,
         } => RawSource {
             kind,
-            scenario: Some(scenario),
+            scenario: trajectory.is_none().then_some(scenario),
+            trajectory,
             seed: Some(seed),
             fps: Some(fps),
             width: Some(width),

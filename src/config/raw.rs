@@ -105,6 +105,8 @@ pub struct RawSource {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub scenario: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory: Option<PathBuf>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fps: Option<f64>,
@@ -654,8 +656,9 @@ impl RawSource {
         let s = "source";
         let kind = self.kind.clone().unwrap_or_else(|| "v4l2".into());
         // Keys that only one kind reads are refused for the others, so a typo'd kind is caught.
-        let owners: [(&str, bool, &str); 6] = [
+        let owners: [(&str, bool, &str); 7] = [
             ("scenario", self.scenario.is_some(), "sim"),
+            ("trajectory", self.trajectory.is_some(), "sim"),
             ("seed", self.seed.is_some(), "sim"),
             ("faults", self.faults.is_some(), "sim"),
             ("path", self.path.is_some(), "files"),
@@ -701,6 +704,7 @@ impl RawSource {
         };
         match kind.as_str() {
             "sim" => {
+                let both = self.trajectory.is_some() && self.scenario.is_some();
                 let scenario = self.scenario.unwrap_or_else(|| "s-path".into());
                 let known = crate::sim::scenario::SCENARIOS;
                 if !known.contains(&scenario.as_str()) {
@@ -710,8 +714,17 @@ impl RawSource {
                     None => SimFaults::default(),
                     Some(f) => f.validate()?,
                 };
+                if both {
+                    return Err(Invalid::new(
+                        s,
+                        "trajectory",
+                        "(given with scenario)",
+                        "one of scenario or trajectory",
+                    ));
+                }
                 Ok(SourceConfig::Sim {
                     scenario,
+                    trajectory: self.trajectory.map(|p| resolve(base, p)),
                     seed: self.seed.unwrap_or(1),
                     fps: fps(12.5)?,
                     width: size("width", self.width, 1920)?,

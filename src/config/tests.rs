@@ -197,6 +197,40 @@ fn keys_of_another_source_kind_are_refused() {
 }
 
 #[test]
+fn the_live_simulator_flies_a_trajectory_file_named_relative_to_the_config() {
+    let c = parse(
+        "[source]\nkind = \"sim\"\ntrajectory = \"ring.csv\"\n",
+        Path::new("/etc/ptzloc/a.toml"),
+    )
+    .unwrap();
+    match &c.source {
+        SourceConfig::Sim { trajectory, .. } => {
+            assert_eq!(
+                trajectory.as_deref(),
+                Some(Path::new("/etc/ptzloc/ring.csv"))
+            )
+        }
+        other => panic!("{other:?}"),
+    }
+    // Printed back, it reads the same.
+    let back = parse(&print::to_input_toml(&c).unwrap(), Path::new("/x/b.toml")).unwrap();
+    assert_eq!(back.source, c.source);
+    for (text, key) in [
+        (
+            "[source]\nkind = \"sim\"\ntrajectory = \"a.csv\"\nscenario = \"s-path\"\n",
+            "trajectory",
+        ),
+        (
+            "[source]\nkind = \"files\"\npath = \"r\"\ntrajectory = \"a.csv\"\n",
+            "trajectory",
+        ),
+    ] {
+        let e = parse(text, Path::new("a.toml")).unwrap_err().to_string();
+        assert!(e.contains(key), "{e}");
+    }
+}
+
+#[test]
 fn paths_are_relative_to_the_file() {
     let c = parse(
         "[detect.cnn]\nmodel = \"m.onnx\"\n[output.log]\ndir = \"logs\"\n[source]\nkind = \"files\"\npath = \"rec\"\n",

@@ -49,6 +49,7 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
     match &cfg.source {
         SourceConfig::Sim {
             scenario,
+            trajectory,
             seed,
             fps,
             width,
@@ -56,8 +57,11 @@ pub fn build_source(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Built, Servic
             repeat,
             faults,
         } => {
-            let sc = crate::sim::scenario::Scenario::builtin(scenario, *seed)
-                .map_err(|e| ServiceError::Config(e.to_string()))?;
+            let sc = match trajectory {
+                Some(p) => crate::sim::scenario::Scenario::from_csv(p),
+                None => crate::sim::scenario::Scenario::builtin(scenario, *seed),
+            }
+            .map_err(|e| ServiceError::Config(e.to_string()))?;
             let live = crate::sim::live::LiveSim::new(
                 sc,
                 *seed,

@@ -12,6 +12,8 @@ use crate::ptz::emulator::EmulatedProtocol;
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct FromConfig {
     pub scenario: Option<String>,
+    /// `[source] trajectory`: a CSV flown instead of the scenario.
+    pub trajectory: Option<std::path::PathBuf>,
     pub seed: Option<u64>,
     pub fps: Option<f64>,
     pub size: Option<(u32, u32)>,
@@ -55,6 +57,7 @@ pub fn from_config(cfg: &Config, written: &[String]) -> FromConfig {
     match &cfg.source {
         SourceConfig::Sim {
             scenario,
+            trajectory,
             seed,
             fps,
             width,
@@ -63,6 +66,7 @@ pub fn from_config(cfg: &Config, written: &[String]) -> FromConfig {
             faults,
         } => {
             out.scenario = has("source.scenario").then(|| scenario.clone());
+            out.trajectory = trajectory.clone();
             out.seed = has("source.seed").then_some(*seed);
             out.fps = has("source.fps").then_some(*fps);
             out.size = (has("source.width") || has("source.height")).then_some((*width, *height));
