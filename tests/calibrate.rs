@@ -4,22 +4,35 @@
 
 use ptzloc::calibrate::drive::{self, Plan};
 use ptzloc::clock::{Clock, MonotonicClock};
-use std::path::Path;
 use std::sync::Arc;
 
-/// Three zoom states of the camera `sim --camera-error 1` draws (`[sim.camera_truth] seed = 1`:
-/// HFOV per state off the configured by up to 4 % and the states' positions off the even spread,
-/// principal point and k1 drawn, video latency 155 ms against the configured 60), driven over the
-/// Panasonic protocol through its emulator with its 130 ms pacing: the bounds are issue 22's (HFOV
-/// within 0.5 %, principal point within 3 px, k1 within 0.02, latency within 15 ms, every state's
-/// position). Only the test reads the true camera, to compare.
+/// Two zoom states (54° and 12.99° configured) of the camera `[sim.camera_truth] seed = 1` draws
+/// for them, at 1920×1080: the narrow state's true HFOV is 24 % off the configured (its position
+/// 0.15 of a state off, over a state that spans 54° to 13°), principal point (6.7, 16.7) px, k1
+/// 0.095, video latency 114 ms against the configured 60. Driven over the Panasonic protocol
+/// through its emulator with its 130 ms pacing. The bounds are issue 22's: HFOV within 0.5 %,
+/// principal point within 3 px, k1 within 0.02, latency within 15 ms, every state's position.
+/// Measured: HFOV within 0.07 %, principal point 0.56 px, k1 within 0.0001, latency within
+/// 0.1 ms, 59 s of camera time. Then the ring check, the ring hovering 10.07 m away where the
+/// camera looks: the calibrated camera's range within 0.5 % at each state (measured −0.18 and
+/// −0.11 %). Only the test reads the true camera, to compare.
 #[test]
 fn the_procedure_recovers_a_camera_that_is_not_the_configured_one() {
-    let text = "[source]\nkind = \"sim\"\nwidth = 960\nheight = 540\nfps = 25\n\
+    // The ring held still 10 m ahead and 1.2 m up, facing the camera.
+    let dir = std::env::temp_dir().join(format!("ptzloc-calibrate-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (x, z) = (10.0f64, 1.2f64);
+    let pitch = x.atan2(z);
+    std::fs::write(
+        dir.join("ring.csv"),
+        format!("t_s,x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad\n0,{x},0,{z},0,{pitch},0\n3600,{x},0,{z},0,{pitch},0\n"),
+    )
+    .unwrap();
+    let text = "[source]\nkind = \"sim\"\ntrajectory = \"ring.csv\"\nwidth = 1920\nheight = 1080\nfps = 12.5\n\
                 [camera]\nurl = \"emulated:panasonic\"\n\
-                [zoom]\nhfov_deg = [54.0, 30.67, 12.99]\n\
+                [zoom]\nhfov_deg = [54.0, 12.99]\n\
                 [sim.camera_truth]\nseed = 1\n";
-    let cfg = ptzloc::config::parse(text, Path::new("cal.toml")).unwrap();
+    let cfg = ptzloc::config::parse(text, &dir.join("cal.toml")).unwrap();
     let truth = ptzloc::sim::truth::CameraTruth::draw(&cfg, 1);
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
     let built = ptzloc::service::source::build_source(&cfg, clock.clone()).unwrap();
@@ -50,4 +63,38 @@ fn the_procedure_recovers_a_camera_that_is_not_the_configured_one() {
         "{lat} vs {}",
         truth.video_latency_s
     );
+
+    let (tilt, dist) = (z.atan2(x), x.hypot(z));
+    let frames = drive::ring_frames(
+        src.as_mut(),
+        cam.as_mut(),
+        clock.as_ref(),
+        &plan,
+        0.0,
+        tilt,
+        |_| {},
+    )
+    .unwrap();
+    let mut det = ptzloc::detect::build(cfg.detect.detector, &cfg.detect).unwrap();
+    for (k, img) in frames.into_iter().enumerate() {
+        let (w, h) = (img.width() as f64, img.height() as f64);
+        let px = ptzloc::capture::convert::Pixels::from(img);
+        let d = ptzloc::pipeline::search::search_image(det.as_mut(), &px, &cfg.controller)
+            .unwrap()
+            .unwrap_or_else(|| panic!("state {k}: no ring"));
+        let r = ptzloc::calibrate::ring_range(
+            &d.ellipse,
+            w,
+            h,
+            got.states[k].hfov_rad,
+            &got.lens,
+            cfg.marker_diameter_m,
+        );
+        eprintln!("ring check, state {k}: {r:.3} m for {dist:.3} m");
+        assert!(
+            (r / dist - 1.0).abs() < 0.005,
+            "state {k}: {r} m for {dist} m"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -11,7 +11,7 @@ spath: for each seed, the S path three ways, APF-ecc 3D median and RMSE: the tru
 (`--camera-known`), the default configuration (uncalibrated), and calibrated: the fragment
 `calibrate` wrote, then the mount from `ptzloc survey` (4 points held facing the camera, 2 cm
 survey error, as tools/survey-eval.py) laid over it with `--config base --config cal --config
-site`.
+site` (the base first: the simulator draws its true camera around the first file's).
 
     python3 tools/camera-eval.py calibrate [--bin target/debug/ptzloc] [--seeds 1,2,3,4,5]
                                            [--protocols panasonic,visca-udp] [--work DIR]
@@ -65,6 +65,15 @@ def calibrate(a):
               f"camera time at most {w(7):.0f} s (300)")
 
 
+def base_file(a):
+    """The installer's base configuration, here the defaults: the first of the layered files, the
+    camera the simulator draws its true one around."""
+    p = os.path.join(a.work, "base.toml")
+    with open(p, "w") as f:
+        f.write("# the defaults (ptzloc run --print-default-config)\n")
+    return p
+
+
 def rot_head_to_level(m, v):
     # R_y(-pitch) R_x(roll) R_z(yaw) v, as src/lens.rs.
     y, r, p = m
@@ -108,8 +117,10 @@ def survey_mount(a, seed, cal):
             f.write(f"{name},{q[0]:.4f},{q[1]:.4f},{q[2]:.4f},{t0},{t1}\n")
     out = os.path.join(d, "run")
     sh([a.bin, "sim", "--trajectory", os.path.join(d, "path.csv"), "--camera-error", str(seed),
-        "--config", cal, "--detector", "cnn", "--filter", "apf", "--out", out, "--json", "-q"])
-    sol = json.loads(sh([a.bin, "survey", "--points", os.path.join(d, "points.csv"), "--config", cal,
+        "--config", base_file(a), "--config", cal, "--detector", "cnn", "--filter", "apf", "--out", out,
+        "--json", "-q"])
+    sol = json.loads(sh([a.bin, "survey", "--points", os.path.join(d, "points.csv"), "--config", base_file(a),
+                         "--config", cal,
                          "--log", os.path.join(out, "estimates.jsonl"), "--json"]))
     # The survey's rotation, Rz(-heading) R_y(-pitch) R_x(roll), written as the mount's
     # R_y(-pitch') R_x(roll') R_z(yaw'): the pan axis fixes pitch' and roll', the pan zero yaw'.
@@ -159,7 +170,7 @@ def spath(a):
         base = ["--seed", str(seed), "--camera-error", str(seed)]
         known = spath_row(a, base + ["--camera-known"])
         unc = spath_row(a, base)
-        calib = spath_row(a, base + ["--config", cal, "--config", site])
+        calib = spath_row(a, base + ["--config", base_file(a), "--config", cal, "--config", site])
         f = lambda x: f"{x[0]:.3f} / {x[1]:.3f}"
         print(f"seed {seed}: known {f(known)}, uncalibrated {f(unc)}, calibrated {f(calib)} "
               f"(RMSE {100*(calib[1]/known[1]-1):+.1f} % against known); site {open(site).read().splitlines()[2:]}",
@@ -177,7 +188,8 @@ def headline(a):
             sys.exit(f"{p}: run `camera-eval.py calibrate` and `spath` first")
     for scen in ["s-path", "indoor-square", "indoor-dark", "outdoor-square"]:
         rep = json.loads(sh([a.bin, "sim", "--scenario", scen, "--seed", str(seed), "--camera-error", str(seed),
-                             "--detector", "cnn", "--filter", "apf", "--config", cal, "--config", site,
+                             "--detector", "cnn", "--filter", "apf", "--config", base_file(a), "--config", cal,
+                             "--config", site,
                              "--json", "-q"]))
         rate = rep["detection"]["rate"]
         cells = " | ".join(f"{r['err3d_rmse_m']:.3f}" if r["err3d_rmse_m"] is not None else "-" for r in rep["rows"])

@@ -167,7 +167,17 @@ pub fn run(
         let at_home = wait_still(cam, clock, Some(home), Some(k as u8), plan.move_timeout_s)?;
         let a = frame_after(src, clock, plan.settle_s)?;
         let (d, e) = (hfov / 10.8, hfov / 6.75);
-        let mut moves = vec![(d, 0.0), (-d, 0.0), (0.0, e), (0.0, -e), (d, e), (-d, -e)];
+        // First a probe, a sixtieth of the view in pan: its shift stays within the matching's
+        // search even where the configured HFOV is 15 % off, and it gives the fit its start.
+        let mut moves = vec![
+            (hfov / 60.0, 0.0),
+            (d, 0.0),
+            (-d, 0.0),
+            (0.0, e),
+            (0.0, -e),
+            (d, e),
+            (-d, -e),
+        ];
         if k == 0 {
             // Where the principal point and k1 are fitted: six more, the other diagonals and
             // longer moves, whose larger rotations bend the image's shift field more (on the
@@ -203,9 +213,15 @@ pub fn run(
             .map(|(im, r)| (pose(&a, &at_home), pose(im, r)))
             .collect();
         let f0 = crate::geometry::focal_px(hfov, a.width() as f64);
+        let (probe, pairs) = pairs.split_at(1);
+        let start = fit_focal(probe, f0, &lens.unwrap_or_default())
+            .map(|p| p.focal_px)
+            .ok()
+            .filter(|f| (0.7..1.4).contains(&(f / f0)))
+            .unwrap_or(f0);
         let got = match &lens {
-            None => fit(&pairs, f0)?,
-            Some(l) => fit_focal(&pairs, f0, l)?,
+            None => fit(pairs, start)?,
+            Some(l) => fit_focal(pairs, start, l)?,
         };
         lens.get_or_insert(got.lens);
         let r = StateResult {
@@ -300,11 +316,15 @@ fn latency_once(
             }
         }
     }
+    replies.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut frames = Vec::new();
     let mut image_pan = 0.0;
     for (i, (t, im)) in kept.iter().enumerate() {
         if i > 0 {
-            match image_pan_shift(&kept[i - 1].1, im, f_wide, home.1) {
+            // The replies' pan over the interval, as the guess (the images lag it by the latency
+            // sought, a fraction of a degree at this rate).
+            let guess = pan_at(&replies, *t) - pan_at(&replies, kept[i - 1].0);
+            match image_pan_shift(&kept[i - 1].1, im, f_wide, home.1, guess) {
                 Some(s) => image_pan += s,
                 None => {
                     frames.clear();
@@ -317,7 +337,6 @@ fn latency_once(
     if !stopped {
         let _ = cam.command(PtzCommand::Stop);
     }
-    replies.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok(latency_by_xcorr(&replies, &frames, 0.5))
 }
 
@@ -350,4 +369,15 @@ pub fn ring_frames(
         out.push(frame_after(src, clock, plan.settle_s)?);
     }
     Ok(out)
+}
+
+/// The replies' pan at `t` (sorted by time; linear between them, held beyond).
+fn pan_at(replies: &[(f64, f64)], t: f64) -> f64 {
+    let i = replies.partition_point(|r| r.0 <= t);
+    match (i.checked_sub(1).map(|j| replies[j]), replies.get(i)) {
+        (Some(a), Some(b)) if b.0 > a.0 => a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0),
+        (Some(a), _) => a.1,
+        (None, Some(b)) => b.1,
+        (None, None) => 0.0,
+    }
 }

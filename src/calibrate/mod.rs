@@ -175,29 +175,41 @@ fn match_pair(a: &PosedFrame, b: &PosedFrame, f: f64, l: &LensAt) -> Vec<Match> 
 }
 
 /// How far the head turned in pan between two frames, from the image: each patch matched between
-/// them (no prediction: the shift must stay within the search, 14 px) divided by how far a pan
-/// moves that pixel (the rotation model at the head's tilt, so off-centre patches count right),
-/// the median of those. For the latency measurement, where the head pans slowly.
-pub fn image_pan_shift(a: &RgbImage, b: &RgbImage, focal_px: f64, tilt_rad: f64) -> Option<f64> {
-    let still = |image| PosedFrame {
+/// them around where a pan of `guess_rad` puts it (the shift beyond that must stay within the
+/// search, 14 px), what is beyond divided by how far a pan moves that pixel (the rotation model at
+/// the head's tilt, so off-centre patches count right), the median of those. For the latency
+/// measurement, where the head pans slowly and the replies give the guess.
+pub fn image_pan_shift(
+    a: &RgbImage,
+    b: &RgbImage,
+    focal_px: f64,
+    tilt_rad: f64,
+    guess_rad: f64,
+) -> Option<f64> {
+    let posed = |image, pan_rad| PosedFrame {
         image,
-        pan_rad: 0.0,
+        pan_rad,
         tilt_rad,
     };
-    let (pa, pb) = (still(a), still(b));
+    let (pa, pb) = (posed(a, 0.0), posed(b, guess_rad));
     let ms = match_pair(&pa, &pb, focal_px, &LensAt::default());
     if ms.len() < 8 {
         return None;
     }
     let eps = 1e-4;
     let va = view(&pa, focal_px);
-    let vb = CameraView { pan: eps, ..va };
+    let vg = view(&pb, focal_px);
     let mut per: Vec<f64> = ms
         .iter()
         .filter_map(|(p, q)| {
-            let moved = predict(*p, focal_px, &LensAt::default(), &va, &vb)?;
-            let du_per_rad = (moved.0 - p.0) / eps;
-            (du_per_rad.abs() > 1.0).then(|| (q.0 - p.0) / du_per_rad)
+            let guessed = predict(*p, focal_px, &LensAt::default(), &va, &vg)?;
+            let vm = CameraView {
+                pan: guess_rad + eps,
+                ..vg
+            };
+            let moved = predict(*p, focal_px, &LensAt::default(), &va, &vm)?;
+            let du_per_rad = (moved.0 - guessed.0) / eps;
+            (du_per_rad.abs() > 1.0).then(|| guess_rad + (q.0 - guessed.0) / du_per_rad)
         })
         .collect();
     if per.len() < 8 {
@@ -590,7 +602,22 @@ mod tests {
         let shot = |k: u64, pan: f64| facade.shot(k, pan, 0.1, &LensAt::default());
         let d = 0.3f64.to_radians();
         let f = crate::geometry::focal_px(hfov, w as f64);
-        let got = image_pan_shift(&shot(0, 0.0), &shot(1, d), f, 0.1).unwrap();
+        let got = image_pan_shift(&shot(0, 0.0), &shot(1, d), f, 0.1, 0.0).unwrap();
+        // A pan of 1.5° (52 px here, beyond the search) is found around a guess 0.2° off.
+        let far = 1.5f64.to_radians();
+        let got_far = image_pan_shift(
+            &shot(0, 0.0),
+            &shot(2, far),
+            f,
+            0.1,
+            far - 0.2f64.to_radians(),
+        )
+        .unwrap();
+        assert!(
+            (got_far - far).abs() < 0.01f64.to_radians(),
+            "{}",
+            got_far.to_degrees()
+        );
         eprintln!("image pan {:.4}° for 0.3°", got.to_degrees());
         assert!(
             (got - d).abs() < 0.01f64.to_radians(),

@@ -321,6 +321,22 @@ pub struct Config {
     pub service: ServiceConfig,
     /// `[sim.camera_truth]` (the simulator's: `ptzloc sim`, `[source] kind = "sim"`).
     pub sim_camera_truth: Option<CameraTruthSpec>,
+    /// A layered configuration's first file's HFOV table, where the later files changed it: the
+    /// camera the simulator draws a true camera around (`--camera-error`, `[sim.camera_truth]
+    /// seed`), so that a calibration laid over the base changes what the pipeline is told and not
+    /// the simulated camera.
+    #[serde(skip)]
+    pub sim_nominal_hfov_rad: Option<Vec<f64>>,
+}
+
+impl Config {
+    /// The HFOV table a drawn true camera differs from: the base file's, else this one's.
+    pub fn nominal_hfov_rad(&self) -> &[f64] {
+        match &self.sim_nominal_hfov_rad {
+            Some(h) if h.len() == self.zoom.hfov_rad.len() => h,
+            _ => &self.zoom.hfov_rad,
+        }
+    }
 }
 
 impl Default for Config {
@@ -576,7 +592,8 @@ pub fn load_layered(paths: &[PathBuf]) -> Result<Config, ConfigError> {
                         message: shorten(e.message().trim().to_string(), 4 * MAX_ECHO_CHARS),
                     })?;
             let base = paths[0].parent().unwrap_or(Path::new("."));
-            r.validate(base).map_err(|e| {
+            let first = parse(&texts[0], &paths[0]).ok();
+            let mut cfg = r.validate(base).map_err(|e| {
                 // The last file that writes the key, else the first (a default's consequence).
                 let at = paths
                     .iter()
@@ -591,7 +608,13 @@ pub fn load_layered(paths: &[PathBuf]) -> Result<Config, ConfigError> {
                     column,
                     detail: Box::new(e),
                 }
-            })
+            })?;
+            if let Some(first) = first {
+                if first.zoom.hfov_rad != cfg.zoom.hfov_rad {
+                    cfg.sim_nominal_hfov_rad = Some(first.zoom.hfov_rad);
+                }
+            }
+            Ok(cfg)
         }
     }
 }

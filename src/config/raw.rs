@@ -884,6 +884,7 @@ impl RawConfig {
             status,
             service,
             sim_camera_truth,
+            sim_nominal_hfov_rad: None,
         })
     }
 }

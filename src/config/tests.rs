@@ -489,6 +489,12 @@ fn layered_files_replace_key_by_key_and_a_bad_value_names_its_file() {
     assert_eq!(c.camera.url, "sim");
     assert!((c.zoom.hfov_rad[1] - 29.8f64.to_radians()).abs() < 1e-12);
     assert_eq!(c.filter.particles, 300);
+    // The simulator's drawn camera stays around the base's table.
+    let base_hfov: Vec<f64> = [54.0f64, 30.0, 12.0]
+        .iter()
+        .map(|d| d.to_radians())
+        .collect();
+    assert_eq!(c.nominal_hfov_rad(), base_hfov.as_slice());
     // One file alone reads as `load` reads it.
     assert_eq!(
         load_layered(std::slice::from_ref(&base)).unwrap(),

@@ -74,11 +74,18 @@ impl CameraTruth {
     /// A camera that differs from the configured one as a real one does: HFOV per state within
     /// ±4 %, the zoom states' true positions up to 0.15 of a state off the even spread, k1 within
     /// ±0.1, the principal point within ±20 px, the mount within ±1° of level, the pan zero within
-    /// ±2°, the video latency 60–200 ms. The same seed gives the same camera.
+    /// ±2°, the video latency 60–200 ms, around the HFOV table of the configuration's first file.
+    /// The same seed gives the same camera.
     pub fn draw(cfg: &Config, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xCA3E_77A0_0000_0000);
         let mut u = |r: f64| rng.gen_range(-r..=r);
-        let nominal: Vec<f64> = cfg.zoom.hfov_rad.iter().map(|h| h.to_degrees()).collect();
+        // Around the base configuration's camera: a calibration laid over it (`--config base
+        // --config cal`) does not move the simulated one.
+        let nominal: Vec<f64> = cfg
+            .nominal_hfov_rad()
+            .iter()
+            .map(|h| h.to_degrees())
+            .collect();
         let n = nominal.len();
         let offsets: Vec<f64> = (0..n).map(|_| u(ZOOM_OFFSET_STATES)).collect();
         let knots: Vec<(f64, f64)> = nominal
