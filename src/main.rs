@@ -51,8 +51,9 @@ enum Command {
     /// Solve the camera's position, heading and mount level from the ring held at surveyed points
     /// (a points CSV and the trajectory log of that time); prints the [site] keys.
     Survey(survey::SurveyArgs),
-    /// Measure the camera's HFOV per zoom state, principal point, distortion and video latency
-    /// through its own protocol and capture, from small moves at texture; prints the keys.
+    /// Measure the camera's HFOV and zoom position per zoom state, principal point, distortion and
+    /// video latency through its own protocol and capture, from small moves at texture; prints the
+    /// keys (optionally checked on the ring at a measured distance).
     Calibrate(calibrate::CalibrateArgs),
 }
 

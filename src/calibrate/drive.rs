@@ -273,6 +273,19 @@ fn latency_once(
     f_wide: f64,
 ) -> Result<Option<f64>, CalibrateError> {
     let home = (plan.home_pan_rad, plan.home_tilt_rad);
+    // The slowest the camera turns at or above the plan's rate: a VISCA head's slowest code is
+    // 2.5°/s, and 1°/s would be sent as a stop.
+    let mut rate = plan.latency_rate_rad_s;
+    for _ in 0..12 {
+        let cmd = PtzCommand::PanTiltRate {
+            pan_rad_s: rate,
+            tilt_rad_s: 0.0,
+        };
+        match cam.motion_of(&cmd) {
+            crate::ptz::Motion::Rate(p, _) if p.abs() > 1e-9 => break,
+            _ => rate *= 1.5,
+        }
+    }
     cam.command(PtzCommand::Zoom { state: 0 })
         .map_err(|e| err(format!("zoom: {e}")))?;
     cam.command(PtzCommand::PanTiltAbsolute {
@@ -292,7 +305,7 @@ fn latency_once(
         let now = clock.now() - t0;
         if !started && now >= 1.0 {
             cam.command(PtzCommand::PanTiltRate {
-                pan_rad_s: plan.latency_rate_rad_s,
+                pan_rad_s: rate,
                 tilt_rad_s: 0.0,
             })
             .map_err(|e| err(format!("rate: {e}")))?;

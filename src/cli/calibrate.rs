@@ -21,7 +21,8 @@ pub(crate) struct CalibrateArgs {
     /// configured camera and with the calibrated one, against the distance.
     #[arg(long, value_name = "PAN_DEG,TILT_DEG,DISTANCE_M", value_parser = parse_ring, allow_negative_numbers = true)]
     ring_check: Option<(f64, f64, f64)>,
-    /// Write the measured keys here (a TOML fragment to paste into the configuration).
+    /// Write the measured keys here: a TOML fragment that `run --config BASE --config FILE` lays
+    /// over the base configuration.
     #[arg(long, value_name = "FILE.toml")]
     out: Option<PathBuf>,
     /// Print the result as one JSON object.
