@@ -574,3 +574,38 @@ fn check_config_lays_a_calibration_fragment_over_the_base() {
     assert_eq!(o.status.code(), Some(78));
     assert!(stderr(&o).contains("bad.toml:2"), "{}", stderr(&o));
 }
+
+#[test]
+fn calibrate_refuses_a_camera_that_does_not_go_with_the_source() {
+    let dir = TempDir::new("cli-calibrate-camera");
+    // The defaults read a capture device: an emulated camera does not go with it.
+    let base = dir.file("base.toml", "# the defaults\n");
+    let o = ptzloc(&[
+        "calibrate",
+        "--config",
+        base.to_str().unwrap(),
+        "--camera",
+        "emulated:panasonic",
+        "--home",
+        "0,7",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--camera emulated:panasonic"),
+        "{}",
+        stderr(&o)
+    );
+    // A replay drives no camera at all.
+    let rec = dir.file(
+        "replay.toml",
+        "[source]\nkind = \"files\"\npath = \"rec\"\n",
+    );
+    let o = ptzloc(&[
+        "calibrate",
+        "--config",
+        rec.to_str().unwrap(),
+        "--home",
+        "0,7",
+    ]);
+    assert_ne!(o.status.code(), Some(0), "{}", stderr(&o));
+}

@@ -12,6 +12,10 @@ pub(crate) struct CalibrateArgs {
     /// does.
     #[arg(long, value_name = "FILE.toml", required = true)]
     config: Vec<PathBuf>,
+    /// The camera to calibrate, over the configuration's [camera] url (the forms `ptzloc ptz
+    /// --camera` takes; `emulated:…` and `sim` with [source] kind = "sim").
+    #[arg(long, value_name = "URL")]
+    camera: Option<String>,
     /// Where the camera looks while it measures, degrees (pan positive left, tilt up): at
     /// texture, a facade or trees, not sky.
     #[arg(long, value_name = "PAN_DEG,TILT_DEG", value_parser = parse_pair, allow_negative_numbers = true)]
@@ -69,10 +73,23 @@ struct RingRow {
 pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
     use ptzloc::calibrate::drive::{self, Plan};
     use ptzloc::clock::{Clock, MonotonicClock};
-    let cfg = match ptzloc::config::load_layered(&a.config) {
+    let mut cfg = match ptzloc::config::load_layered(&a.config) {
         Ok(c) => c,
         Err(e) => return fail(EXIT_CONFIG, e),
     };
+    if let Some(url) = &a.camera {
+        let simulated = url == "sim" || url.starts_with("emulated:");
+        let sim_source = matches!(cfg.source, ptzloc::config::SourceConfig::Sim { .. });
+        if simulated != sim_source {
+            return fail(
+                EXIT_USAGE,
+                format!(
+                    "--camera {url}: \"sim\" and \"emulated:…\" go with [source] kind = \"sim\", a real camera with a capture device"
+                ),
+            );
+        }
+        cfg.camera.url = url.clone();
+    }
     let clock: std::sync::Arc<dyn Clock> = std::sync::Arc::new(MonotonicClock::new());
     let built = match ptzloc::service::source::build_source(&cfg, clock.clone()) {
         Ok(b) => b,
