@@ -18,7 +18,7 @@ site` (the base first: the simulator draws its true camera around the first file
     python3 tools/camera-eval.py spath [--seeds 1,2,3] [--work DIR]   (reuses calibrate's files)
     python3 tools/camera-eval.py headline [--work DIR]   (every scenario, seed 1, calibrated)
 """
-import argparse, json, math, os, random, subprocess, sys, tempfile
+import argparse, importlib.util, json, math, os, subprocess, sys, tempfile
 
 HOME = "0,7"
 
@@ -65,6 +65,15 @@ def calibrate(a):
               f"camera time at most {w(7):.0f} s (300)")
 
 
+def survey_eval():
+    """tools/survey-eval.py as a module (its scene of surveyed points)."""
+    spec = importlib.util.spec_from_file_location(
+        "survey_eval", os.path.join(os.path.dirname(os.path.abspath(__file__)), "survey-eval.py"))
+    m = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(m)
+    return m
+
+
 def base_file(a):
     """The installer's base configuration, here the defaults: the first of the layered files, the
     camera the simulator draws its true one around."""
@@ -86,35 +95,8 @@ def survey_mount(a, seed, cal):
     """The mount `ptzloc survey` finds, as [site] mount keys in the simulator's frame (heading 0,
     camera at the origin): the survey's heading turns the level frame about its vertical, which
     in that frame is part of the mount's yaw."""
-    rng = random.Random(seed * 100 + 4)
     d = tempfile.mkdtemp(prefix=f"cam-survey-{seed}-", dir=a.work)
-    sph = lambda rho, az, el: [rho * math.cos(el) * math.cos(az), rho * math.cos(el) * math.sin(az), rho * math.sin(el)]
-    pts, traj, t, prev, n = [], [], 0.0, None, 4
-    for k in range(n):
-        az = -2.4 + 4.8 * k / (n - 1) + rng.uniform(-0.1, 0.1)
-        el = rng.uniform(0.05, 0.15) if k % 2 == 0 else rng.uniform(0.5, 0.8)
-        rho = rng.uniform(12.0, 20.0)
-        if prev is not None:
-            for j in range(1, 20):
-                f = j / 20
-                traj.append((t + 0.5 * j, sph(*[a0 + f * (a1 - a0) for a0, a1 in zip(prev, (rho, az, el))])))
-            t += 10.0
-        p = sph(rho, az, el)
-        traj.append((t, p)); traj.append((t + 5.0, p))
-        pts.append((f"p{k}", p, t + 1.5, t + 4.5))
-        t += 5.0
-        prev = (rho, az, el)
-    with open(os.path.join(d, "path.csv"), "w") as f:
-        f.write("t_s,x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad\n")
-        for tt, p in traj:
-            r = math.sqrt(sum(x * x for x in p))
-            u = [x / r for x in p]
-            f.write(f"{tt},{p[0]},{p[1]},{p[2]},{-math.asin(u[1])},{math.atan2(u[0], u[2])},0\n")
-    with open(os.path.join(d, "points.csv"), "w") as f:
-        f.write("name,n_m,e_m,d_m,t_from_s,t_to_s\n")
-        for name, p, t0, t1 in pts:
-            q = [p[0] + rng.gauss(0, 0.02), -p[1] + rng.gauss(0, 0.02), -p[2] + rng.gauss(0, 0.02)]
-            f.write(f"{name},{q[0]:.4f},{q[1]:.4f},{q[2]:.4f},{t0},{t1}\n")
+    survey_eval().write_scene(d, seed, 4)
     out = os.path.join(d, "run")
     sh([a.bin, "sim", "--trajectory", os.path.join(d, "path.csv"), "--camera-error", str(seed),
         "--config", base_file(a), "--config", cal, "--detector", "cnn", "--filter", "apf", "--out", out,

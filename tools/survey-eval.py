@@ -35,6 +35,46 @@ def angle(a, b):
     return math.acos(max(-1.0, min(1.0, sum(x * y for x, y in zip(a, b)) / (na * nb))))
 
 
+def write_scene(d, seed, n):
+    """The survey's scene in folder `d`: path.csv, the ring held facing the camera for 5 s at each
+    of `n` points 12-20 m away, around the camera, low and high in turn, moved between them along
+    the sphere in 10 s; points.csv, the points in the site's frame (north-east-down, heading 0,
+    camera at the origin) with 2 cm of survey error and the times the ring was held there."""
+    rng = random.Random(seed * 100 + n)
+    pts, traj, t, prev = [], [], 0.0, None
+    sph = lambda rho, az, el: [rho * math.cos(el) * math.cos(az), rho * math.cos(el) * math.sin(az), rho * math.sin(el)]
+    for k in range(n):
+        az = -2.4 + 4.8 * k / (n - 1) + rng.uniform(-0.1, 0.1)
+        el = rng.uniform(0.05, 0.15) if k % 2 == 0 else rng.uniform(0.5, 0.8)
+        rho = rng.uniform(12.0, 20.0)
+        if prev is not None:
+            # To the next point along the sphere around the camera, 10 s (the tracker's pace), in
+            # half-second waypoints.
+            for j in range(1, 20):
+                f = j / 20
+                traj.append((t + 0.5 * j, sph(*[a0 + f * (a1 - a0) for a0, a1 in zip(prev, (rho, az, el))])))
+            t += 10.0
+        p = sph(rho, az, el)
+        traj.append((t, p)); traj.append((t + 5.0, p))
+        pts.append((f"p{k}", p, t + 1.5, t + 4.5))
+        t += 5.0
+        prev = (rho, az, el)
+    with open(os.path.join(d, "path.csv"), "w") as f:
+        # The ring held facing the camera (the robot's underside, body -z, towards it): body z
+        # along the point's direction, with yaw 0 in the sim's ZYX attitude.
+        f.write("t_s,x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad\n")
+        for tt, p in traj:
+            r = math.sqrt(sum(x * x for x in p))
+            u = [x / r for x in p]
+            f.write(f"{tt},{p[0]},{p[1]},{p[2]},{-math.asin(u[1])},{math.atan2(u[0], u[2])},0\n")
+    with open(os.path.join(d, "points.csv"), "w") as f:
+        f.write("name,n_m,e_m,d_m,t_from_s,t_to_s\n")
+        for name, p, t0, t1 in pts:
+            q = base_to_ned(0.0, p)
+            q = [x + rng.gauss(0.0, 0.02) for x in q]
+            f.write(f"{name},{q[0]:.4f},{q[1]:.4f},{q[2]:.4f},{t0},{t1}\n")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="target/release/ptzloc")
@@ -44,42 +84,8 @@ def main():
     rows = []
     for seed in [int(s) for s in a.seeds.split(",")]:
         for n in [int(s) for s in a.points.split(",")]:
-            rng = random.Random(seed * 100 + n)
             d = tempfile.mkdtemp(prefix=f"survey-{seed}-{n}-")
-            pts, traj, t, prev = [], [], 0.0, None
-            sph = lambda rho, az, el: [rho * math.cos(el) * math.cos(az), rho * math.cos(el) * math.sin(az), rho * math.sin(el)]
-            for k in range(n):
-                az = -2.4 + 4.8 * k / (n - 1) + rng.uniform(-0.1, 0.1)
-                el = rng.uniform(0.05, 0.15) if k % 2 == 0 else rng.uniform(0.5, 0.8)
-                rho = rng.uniform(12.0, 20.0)
-                if prev is not None:
-                    # To the next point along the sphere around the camera, 10 s (the tracker's
-                    # pace), in half-second waypoints.
-                    for j in range(1, 20):
-                        f = j / 20
-                        traj.append((t + 0.5 * j, sph(*[a0 + f * (a1 - a0) for a0, a1 in zip(prev, (rho, az, el))])))
-                    t += 10.0
-                p = sph(rho, az, el)
-                traj.append((t, p)); traj.append((t + 5.0, p))
-                pts.append((f"p{k}", p, t + 1.5, t + 4.5))
-                t += 5.0
-                prev = (rho, az, el)
-            with open(os.path.join(d, "path.csv"), "w") as f:
-                # The ring held facing the camera (the robot's underside, body -z, towards it):
-                # body z along the point's direction, with yaw 0 in the sim's ZYX attitude.
-                f.write("t_s,x_m,y_m,z_m,roll_rad,pitch_rad,yaw_rad\n")
-                for tt, p in traj:
-                    r = math.sqrt(sum(x * x for x in p))
-                    u = [x / r for x in p]
-                    roll = -math.asin(u[1])
-                    pitch = math.atan2(u[0], u[2])
-                    f.write(f"{tt},{p[0]},{p[1]},{p[2]},{roll},{pitch},0\n")
-            with open(os.path.join(d, "points.csv"), "w") as f:
-                f.write("name,n_m,e_m,d_m,t_from_s,t_to_s\n")
-                for name, p, t0, t1 in pts:
-                    q = base_to_ned(0.0, p)
-                    q = [x + rng.gauss(0.0, 0.02) for x in q]
-                    f.write(f"{name},{q[0]:.4f},{q[1]:.4f},{q[2]:.4f},{t0},{t1}\n")
+            write_scene(d, seed, n)
             out = os.path.join(d, "run")
             r = subprocess.run([a.bin, "sim", "--trajectory", os.path.join(d, "path.csv"), "--camera-error", str(seed),
                                 "--camera-calibrated", "--out", out, "--json", "-q"], capture_output=True, text=True)
