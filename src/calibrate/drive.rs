@@ -384,13 +384,11 @@ pub fn ring_frames(
     Ok(out)
 }
 
-/// The replies' pan at `t` (sorted by time; linear between them, held beyond).
+/// The replies' pan at `t` ([`super::pan_between`]), held at the first or last reply beyond them.
 fn pan_at(replies: &[(f64, f64)], t: f64) -> f64 {
-    let i = replies.partition_point(|r| r.0 <= t);
-    match (i.checked_sub(1).map(|j| replies[j]), replies.get(i)) {
-        (Some(a), Some(b)) if b.0 > a.0 => a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0),
-        (Some(a), _) => a.1,
-        (None, Some(b)) => b.1,
-        (None, None) => 0.0,
-    }
+    super::pan_between(replies, t).unwrap_or_else(|| match (replies.first(), replies.last()) {
+        (Some(a), _) if t < a.0 => a.1,
+        (_, Some(b)) => b.1,
+        _ => 0.0,
+    })
 }

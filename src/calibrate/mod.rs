@@ -234,6 +234,17 @@ pub fn ring_range(
     crate::estimate::range::range_from_size(diameter_m, width, 2.0 * ideal.a, hfov_rad)
 }
 
+/// The replies' pan at `t` (time-sorted (time, pan)), linear between the two around it; `None`
+/// outside them.
+pub(crate) fn pan_between(replies: &[(f64, f64)], t: f64) -> Option<f64> {
+    let i = replies.partition_point(|r| r.0 <= t);
+    if i == 0 || i >= replies.len() {
+        return None;
+    }
+    let (a, b) = (replies[i - 1], replies[i]);
+    Some(a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
+}
+
 /// The video latency: the lag at which the pan angle the images show (`frames`: arrival time,
 /// cumulative pan from [`image_pan_shift`]) best matches the pan the position replies report
 /// (`replies`: time, pan), searched from 0 to `max_lag_s` by least squares over the lag with a
@@ -247,14 +258,7 @@ pub fn latency_by_xcorr(
     if replies.len() < 4 || frames.len() < 4 {
         return None;
     }
-    let pan_at = |t: f64| -> Option<f64> {
-        let i = replies.partition_point(|r| r.0 <= t);
-        if i == 0 || i >= replies.len() {
-            return None;
-        }
-        let (a, b) = (replies[i - 1], replies[i]);
-        Some(a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0))
-    };
+    let pan_at = |t: f64| pan_between(replies, t);
     let cost = |lag: f64| -> Option<f64> {
         let d: Vec<f64> = frames
             .iter()

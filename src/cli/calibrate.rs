@@ -78,15 +78,9 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
         Err(e) => return fail(EXIT_CONFIG, e),
     };
     if let Some(url) = &a.camera {
-        let simulated = url == "sim" || url.starts_with("emulated:");
-        let sim_source = matches!(cfg.source, ptzloc::config::SourceConfig::Sim { .. });
-        if simulated != sim_source {
-            return fail(
-                EXIT_USAGE,
-                format!(
-                    "--camera {url}: \"sim\" and \"emulated:…\" go with [source] kind = \"sim\", a real camera with a capture device"
-                ),
-            );
+        // The configuration's own rule for which camera goes with which source.
+        if let Err(e) = ptzloc::config::raw::check_camera_url(url, &cfg.source) {
+            return fail(EXIT_USAGE, format!("--camera {url}: {}", e.allowed));
         }
         cfg.camera.url = url.clone();
     }

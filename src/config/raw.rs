@@ -908,6 +908,37 @@ fn limits(
     Ok(Some((lo.to_radians(), hi.to_radians())))
 }
 
+/// Whether camera `url` goes with `source`: the simulator's head (`sim`, `emulated:…`) with the
+/// simulated source (or a replay), a real camera with a real one.
+pub fn check_camera_url(url: &str, source: &SourceConfig) -> Result<(), Invalid> {
+    let simulated = url == "sim" || url.starts_with("emulated:");
+    // A replay drives no camera: the file it was recorded with may name the simulator's.
+    let needs_camera = !matches!(
+        source,
+        SourceConfig::Sim { .. } | SourceConfig::Files { .. }
+    );
+    if simulated && needs_camera {
+        return Err(Invalid::new(
+            "camera",
+            "url",
+            url,
+            "a camera URL (panasonic://, visca-udp://, visca-tcp://, visca-serial://); \
+             \"sim\" and \"emulated:…\" need [source] kind = \"sim\"",
+        ));
+    }
+    if !simulated && matches!(source, SourceConfig::Sim { .. }) {
+        // The simulated source renders what its own head sees: a real camera would be ignored.
+        return Err(Invalid::new(
+            "camera",
+            "url",
+            url,
+            "\"sim\" or \"emulated:panasonic|visca-udp|visca-tcp\" with [source] kind = \"sim\" \
+             (the simulator steers its own head; a real camera needs a real source)",
+        ));
+    }
+    Ok(())
+}
+
 impl RawCamera {
     fn validate(self, source: &SourceConfig) -> Result<CameraConfig, Invalid> {
         let c = self;
@@ -915,31 +946,8 @@ impl RawCamera {
             SourceConfig::Sim { .. } => "sim".into(),
             _ => "panasonic://192.168.0.10".into(),
         });
+        check_camera_url(&url, source)?;
         let simulated = url == "sim" || url.starts_with("emulated:");
-        // A replay drives no camera: the file it was recorded with may name the simulator's.
-        let needs_camera = !matches!(
-            source,
-            SourceConfig::Sim { .. } | SourceConfig::Files { .. }
-        );
-        if simulated && needs_camera {
-            return Err(Invalid::new(
-                "camera",
-                "url",
-                &url,
-                "a camera URL (panasonic://, visca-udp://, visca-tcp://, visca-serial://); \
-                 \"sim\" and \"emulated:…\" need [source] kind = \"sim\"",
-            ));
-        }
-        if !simulated && matches!(source, SourceConfig::Sim { .. }) {
-            // The simulated source renders what its own head sees: a real camera would be ignored.
-            return Err(Invalid::new(
-                "camera",
-                "url",
-                &url,
-                "\"sim\" or \"emulated:panasonic|visca-udp|visca-tcp\" with [source] kind = \"sim\" \
-                 (the simulator steers its own head; a real camera needs a real source)",
-            ));
-        }
         if let Some(p) = url.strip_prefix("emulated:") {
             if !["panasonic", "visca-udp", "visca-tcp"].contains(&p) {
                 return Err(Invalid::new(
