@@ -1,3 +1,4 @@
+// Size: the lens from patch matches between frames (the matcher, the rotation model, its solve and the latency fit); 270 lines of tests.
 //! The lens from the scene's own texture (issue 22 item 3, its measurement): frames taken before
 //! and after small known pan/tilt moves of a head that turns about its own centre. A pure
 //! rotation moves every pixel by a map that depends only on the focal length, the principal point
