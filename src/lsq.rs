@@ -40,31 +40,8 @@ impl<const N: usize> Lm<N> {
         for it in 0..self.max_iterations {
             iterations = it + 1;
             let r0 = residuals(&x);
-            let h = step(&x);
-            let mut jtj = DMatrix::<f64>::zeros(N, N);
-            let mut g = DVector::<f64>::zeros(N);
-            let mut columns: Vec<Option<Vec<f64>>> = vec![None; N];
-            for k in (0..N).filter(|&k| self.free[k]) {
-                let (mut xp, mut xm) = (x, x);
-                xp[k] += h[k];
-                xm[k] -= h[k];
-                let (rp, rm) = (residuals(&xp), residuals(&xm));
-                columns[k] = Some(
-                    rp.iter()
-                        .zip(&rm)
-                        .map(|(p, m)| (p - m) / (2.0 * h[k]))
-                        .collect(),
-                );
-            }
-            for a in 0..N {
-                let Some(ja) = &columns[a] else { continue };
-                g[a] = ja.iter().zip(&r0).map(|(j, r)| j * r).sum();
-                for b in 0..N {
-                    if let Some(jb) = &columns[b] {
-                        jtj[(a, b)] = ja.iter().zip(jb).map(|(p, q)| p * q).sum();
-                    }
-                }
-            }
+            let columns = self.jacobian(&x, &residuals, &step(&x));
+            let (jtj, g) = normal_equations(&columns, &r0);
             let mut improved = false;
             for _ in 0..self.max_tries {
                 let mut a = jtj.clone();
@@ -101,6 +78,71 @@ impl<const N: usize> Lm<N> {
         }
         (x, iterations)
     }
+
+    /// The parameters' covariance at `x`, (JᵀJ)⁻¹, for residuals already divided by their σ
+    /// (held parameters: zero rows and columns). None where JᵀJ is singular.
+    pub fn covariance(
+        &self,
+        x: &[f64; N],
+        residuals: impl Fn(&[f64; N]) -> Vec<f64>,
+        step: &[f64; N],
+    ) -> Option<[[f64; N]; N]> {
+        let columns = self.jacobian(x, &residuals, step);
+        let (mut jtj, _) = normal_equations(&columns, &residuals(x));
+        for i in (0..N).filter(|&i| !self.free[i]) {
+            jtj[(i, i)] = 1.0;
+        }
+        let inv = jtj.try_inverse()?;
+        Some(std::array::from_fn(|i| {
+            std::array::from_fn(|j| {
+                if self.free[i] && self.free[j] {
+                    inv[(i, j)]
+                } else {
+                    0.0
+                }
+            })
+        }))
+    }
+
+    /// Central-difference columns of the Jacobian, None for a held parameter.
+    fn jacobian(
+        &self,
+        x: &[f64; N],
+        residuals: &impl Fn(&[f64; N]) -> Vec<f64>,
+        h: &[f64; N],
+    ) -> Vec<Option<Vec<f64>>> {
+        (0..N)
+            .map(|k| {
+                self.free[k].then(|| {
+                    let (mut xp, mut xm) = (*x, *x);
+                    xp[k] += h[k];
+                    xm[k] -= h[k];
+                    let (rp, rm) = (residuals(&xp), residuals(&xm));
+                    rp.iter()
+                        .zip(&rm)
+                        .map(|(p, m)| (p - m) / (2.0 * h[k]))
+                        .collect()
+                })
+            })
+            .collect()
+    }
+}
+
+/// JᵀJ and Jᵀr from the Jacobian's columns (a held parameter's row and column stay zero).
+fn normal_equations(columns: &[Option<Vec<f64>>], r0: &[f64]) -> (DMatrix<f64>, DVector<f64>) {
+    let n = columns.len();
+    let mut jtj = DMatrix::<f64>::zeros(n, n);
+    let mut g = DVector::<f64>::zeros(n);
+    for a in 0..n {
+        let Some(ja) = &columns[a] else { continue };
+        g[a] = ja.iter().zip(r0).map(|(j, r)| j * r).sum();
+        for b in 0..n {
+            if let Some(jb) = &columns[b] {
+                jtj[(a, b)] = ja.iter().zip(jb).map(|(p, q)| p * q).sum();
+            }
+        }
+    }
+    (jtj, g)
 }
 
 #[cfg(test)]
@@ -133,5 +175,31 @@ mod tests {
         let (y, _) = held.minimise([1.0, -0.2, 0.5], res, |_| [1e-6; 3], |_| false);
         assert_eq!(y[2], 0.5);
         assert!((y[0] - 2.0).abs() > 1e-3 && y[0].is_finite());
+    }
+
+    #[test]
+    fn the_covariance_of_a_line_fit_is_the_textbook_one() {
+        // y = p0 + p1·t with unit-σ residuals: (JᵀJ)⁻¹ for J = [1 t], within 1e-6.
+        let ts: Vec<f64> = (0..10).map(|i| i as f64).collect();
+        let res =
+            |p: &[f64; 2]| -> Vec<f64> { ts.iter().map(|&t| p[0] + p[1] * t - 1.0).collect() };
+        let c = Lm::<2>::new(1)
+            .covariance(&[1.0, 0.0], res, &[1e-3; 2])
+            .unwrap();
+        let (n, st, stt) = (10.0, 45.0, 285.0);
+        let det = n * stt - st * st;
+        let want = [[stt / det, -st / det], [-st / det, n / det]];
+        for i in 0..2 {
+            for j in 0..2 {
+                assert!(
+                    (c[i][j] - want[i][j]).abs() < 1e-6,
+                    "{c:?} against {want:?}"
+                );
+            }
+        }
+        let mut held = Lm::<2>::new(1);
+        held.free = [true, false];
+        let c = held.covariance(&[1.0, 0.0], res, &[1e-3; 2]).unwrap();
+        assert!((c[0][0] - 1.0 / n).abs() < 1e-9 && c[1][1] == 0.0 && c[0][1] == 0.0);
     }
 }

@@ -38,7 +38,28 @@ pub struct Survey {
     pub rms_angle_rad: f64,
     pub rms_range_m: f64,
     pub iterations: usize,
+    /// What the solution is good to, from its covariance.
+    pub sigma: Uncertainty,
 }
+
+/// The solution's expected errors (RMS, one σ), from the covariance (JᵀJ)⁻¹ of the residuals
+/// weighted by the σs assumed ([`SIGMA_ANGLE_RAD`], [`SIGMA_POINT_M`], [`SIGMA_RANGE_REL`]); the
+/// RMS residuals say whether the data met them. Not scaled by the residuals' χ²: the ranges'
+/// share of it says nothing of the directions, which fix the solution. With the points' 2 cm,
+/// most of the level's error is that error over the points' distance: farther points fix the
+/// level better (and the position a little worse).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Uncertainty {
+    /// √(σn² + σe² + σd²), metres.
+    pub position_m: f64,
+    pub heading_rad: f64,
+    /// √(σroll² + σpitch²): the RMS of the pan axis' angle from the true one.
+    pub level_rad: f64,
+}
+
+/// Above these the survey's fragment says to add points or take them farther away.
+pub const WANT_LEVEL_RAD: f64 = 0.05 * std::f64::consts::PI / 180.0;
+pub const WANT_POSITION_M: f64 = 0.03;
 
 /// Errors of a survey.
 #[derive(Debug, thiserror::Error)]
@@ -145,8 +166,25 @@ pub fn observations(
 /// The solution as the configuration's `[site]` keys.
 pub fn site_fragment(s: &Survey) -> String {
     let c = s.camera_ned_m;
+    let u = s.sigma;
+    let mut advice = String::new();
+    if u.level_rad > WANT_LEVEL_RAD {
+        advice += &format!(
+            "# level worse than {:.2}°: take the points farther away or add some (its error is \
+             the points' survey error over their distance)\n",
+            WANT_LEVEL_RAD.to_degrees()
+        );
+    }
+    if u.position_m > WANT_POSITION_M {
+        advice += &format!(
+            "# position worse than {:.0} cm: add points, spread around the camera\n",
+            WANT_POSITION_M * 100.0
+        );
+    }
     format!(
         "# ptzloc survey: RMS residual {:.3} mrad across the rays, {:.3} m in range\n\
+         # expected errors (RMS): position {:.1} cm, heading {:.3}°, level {:.3}°\n\
+         {advice}\
          [site]\n\
          camera_ned_m = [{:.4}, {:.4}, {:.4}]\n\
          heading_deg = {:.4}\n\
@@ -155,6 +193,9 @@ pub fn site_fragment(s: &Survey) -> String {
          mount_yaw_deg = 0.0\n",
         s.rms_angle_rad * 1e3,
         s.rms_range_m,
+        u.position_m * 100.0,
+        u.heading_rad.to_degrees(),
+        u.level_rad.to_degrees(),
         c[0],
         c[1],
         c[2],
@@ -270,7 +311,7 @@ pub fn solve(obs: &[Observation]) -> Result<Survey, SurveyError> {
     let (x, iterations) = crate::lsq::Lm::<6>::new(100).minimise(
         x0,
         |x| residuals(obs, x),
-        |_| [1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6],
+        steps,
         |dx| dx[..3].iter().all(|s| s.abs() < 1e-7) && dx[3..].iter().all(|s| s.abs() < 1e-9),
     );
     // The problem must fix all six unknowns: a flat direction of JᵀJ means it does not.
@@ -279,6 +320,11 @@ pub fn solve(obs: &[Observation]) -> Result<Survey, SurveyError> {
         return Err(SurveyError::Degenerate);
     }
     Ok(finish(obs, &x, iterations))
+}
+
+/// The difference steps of the Jacobian: 0.1 mm, 1 µrad.
+fn steps(_: &Params) -> Params {
+    [1e-4, 1e-4, 1e-4, 1e-6, 1e-6, 1e-6]
 }
 
 fn finish(obs: &[Observation], x: &Params, iterations: usize) -> Survey {
@@ -292,6 +338,18 @@ fn finish(obs: &[Observation], x: &Params, iterations: usize) -> Survey {
         sa += (r[3 * k] * sigma).powi(2) + (r[3 * k + 1] * sigma).powi(2);
         sr += (r[3 * k + 2] * SIGMA_RANGE_REL * o.rho_m.max(0.5)).powi(2);
     }
+    let sigma = crate::lsq::Lm::<6>::new(1)
+        .covariance(x, |x| residuals(obs, x), &steps(x))
+        .map(|c| Uncertainty {
+            position_m: (c[0][0] + c[1][1] + c[2][2]).max(0.0).sqrt(),
+            heading_rad: c[3][3].max(0.0).sqrt(),
+            level_rad: (c[4][4] + c[5][5]).max(0.0).sqrt(),
+        })
+        .unwrap_or(Uncertainty {
+            position_m: f64::INFINITY,
+            heading_rad: f64::INFINITY,
+            level_rad: f64::INFINITY,
+        });
     Survey {
         camera_ned_m: [x[0], x[1], x[2]],
         heading_rad: geometry::wrap_pi(x[3]),
@@ -299,6 +357,7 @@ fn finish(obs: &[Observation], x: &Params, iterations: usize) -> Survey {
         rms_angle_rad: (sa / (2.0 * n)).sqrt(),
         rms_range_m: (sr / n).sqrt(),
         iterations,
+        sigma,
     }
 }
 
@@ -328,9 +387,20 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     /// Synthetic observations of `n` points around a camera whose head is turned by `heading`
-    /// and tilted by `mount`: directions with `ang` rad of noise, ranges with 2 %, the surveyed
+    /// and tilted by `mount`: directions with `ang` rad of noise, ranges with the σ the solver
+    /// assumes (3 %), the surveyed
     /// coordinates with 2 cm.
     fn scene(seed: u64, n: usize, ang: f64) -> (Vec<Observation>, Vec3, f64, Mount) {
+        scene_at(seed, n, ang, 12.0..25.0)
+    }
+
+    /// [`scene`] with the points `rho` metres away.
+    fn scene_at(
+        seed: u64,
+        n: usize,
+        ang: f64,
+        rho: std::ops::Range<f64>,
+    ) -> (Vec<Observation>, Vec3, f64, Mount) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let camera = [rng.gen_range(-5.0..5.0), rng.gen_range(-5.0..5.0), -1.5];
         let heading = rng.gen_range(-3.0..3.0);
@@ -352,7 +422,7 @@ mod tests {
                 } else {
                     rng.gen_range(0.5..0.9)
                 };
-                let rho = rng.gen_range(12.0..25.0);
+                let rho = rng.gen_range(rho.clone());
                 let d_base = geometry::az_el_to_direction(az, el);
                 let truth =
                     geometry::add(camera, base_to_ned(heading, geometry::scale(d_base, rho)));
@@ -369,7 +439,7 @@ mod tests {
                         truth[2] + 0.02 * g.sample(&mut rng),
                     ],
                     direction: noisy,
-                    rho_m: rho * (1.0 + 0.02 * g.sample(&mut rng)),
+                    rho_m: rho * (1.0 + SIGMA_RANGE_REL * g.sample(&mut rng)),
                 }
             })
             .collect();
@@ -423,5 +493,58 @@ mod tests {
             solve(&scene(1, 3, 0.0).0),
             Err(SurveyError::TooFew(3))
         ));
+    }
+
+    /// The stated σs are what the errors are where the data are as good as the solver assumes
+    /// (directions to 0.3 mrad, ranges to 3 %): over 40 seeds of 6 points, the mean of each case's
+    /// squared error over its stated variance is within 0.6–1.4 for the level and the position
+    /// (a mean of 40 such ratios is good to about ±20 %). Points 30–50 m away instead of
+    /// 12–25 m state, and have, a level error at most 0.6 times as large.
+    #[test]
+    fn the_stated_uncertainty_is_the_scatter_and_distance_shrinks_the_level_error() {
+        let mut sums = [[0.0; 2]; 2]; // [near, far] × [level, position]: Σ err²
+        let mut stated = [[0.0; 2]; 2]; // Σ stated variance
+        let mut normalised = [[0.0; 2]; 2]; // Σ err² / stated variance
+        for (k, rho) in [12.0..25.0, 30.0..50.0].into_iter().enumerate() {
+            for seed in 1..=40 {
+                let (obs, camera, heading, mount) = scene_at(seed, 6, SIGMA_ANGLE_RAD, rho.clone());
+                let s = solve(&obs).unwrap();
+                let (_, l, p) =
+                    errors(&s, camera, |v| base_to_ned(heading, mount.head_to_level(v)));
+                let err = [l.to_radians().powi(2), p * p];
+                let var = [s.sigma.level_rad.powi(2), s.sigma.position_m.powi(2)];
+                for q in 0..2 {
+                    sums[k][q] += err[q];
+                    stated[k][q] += var[q];
+                    normalised[k][q] += err[q] / var[q] / 40.0;
+                }
+            }
+        }
+        for (k, by_quantity) in normalised.iter().enumerate() {
+            for (ratio, name) in by_quantity.iter().zip(["level", "position"]) {
+                assert!(
+                    (0.6..=1.4).contains(ratio),
+                    "distance {k}, {name}: mean squared error / stated variance = {ratio:.2}"
+                );
+            }
+        }
+        let shrink = (sums[1][0] / sums[0][0]).sqrt();
+        let stated_shrink = (stated[1][0] / stated[0][0]).sqrt();
+        assert!(
+            shrink < 0.6 && stated_shrink < 0.6,
+            "{shrink:.2} {stated_shrink:.2}"
+        );
+        let far = solve(&scene_at(2, 6, 2e-4, 30.0..50.0).0).unwrap();
+        let near = solve(&scene_at(2, 6, 2e-4, 12.0..25.0).0).unwrap();
+        assert!(
+            !site_fragment(&far).contains("worse"),
+            "{}",
+            site_fragment(&far)
+        );
+        assert!(
+            site_fragment(&near).contains("level worse"),
+            "{}",
+            site_fragment(&near)
+        );
     }
 }

@@ -3,13 +3,14 @@
 
 For each seed: a camera drawn by `sim --camera-error SEED`, configured with its true lens, HFOV
 and latency but a level mount (`--camera-calibrated`, what `calibrate` gives before the survey);
-the ring held facing the camera for 5 s at each of N points 12-20 m away, around the camera, low and high in turn;
+the ring held facing the camera for 5 s at each of N points 30-50 m away (--distance-m), around the camera, low and high in turn;
 the points written in the site's frame (north-east-down, heading 0, camera at the origin) with
 2 cm of survey error; `ptzloc survey` on the run's estimates. Prints the heading, level and
 position errors against the true camera, convention-free: the pan zero's azimuth, the pan axis'
 direction, the camera's position.
 
     python3 tools/survey-eval.py [--bin target/release/ptzloc] [--seeds 1,2,3,4,5] [--points 4,6]
+        [--point-noise-m 0.02] [--cache DIR]
 """
 import argparse, json, math, os, random, subprocess, sys, tempfile
 
@@ -35,18 +36,18 @@ def angle(a, b):
     return math.acos(max(-1.0, min(1.0, sum(x * y for x, y in zip(a, b)) / (na * nb))))
 
 
-def write_scene(d, seed, n):
+def write_scene(d, seed, n, noise_m=0.02, rho_m=(30.0, 50.0)):
     """The survey's scene in folder `d`: path.csv, the ring held facing the camera for 5 s at each
-    of `n` points 12-20 m away, around the camera, low and high in turn, moved between them along
+    of `n` points `rho_m` metres away, around the camera, low and high in turn, moved between them along
     the sphere in 10 s; points.csv, the points in the site's frame (north-east-down, heading 0,
-    camera at the origin) with 2 cm of survey error and the times the ring was held there."""
+    camera at the origin) with `noise_m` of survey error (σ per axis) and the times the ring was held there."""
     rng = random.Random(seed * 100 + n)
     pts, traj, t, prev = [], [], 0.0, None
     sph = lambda rho, az, el: [rho * math.cos(el) * math.cos(az), rho * math.cos(el) * math.sin(az), rho * math.sin(el)]
     for k in range(n):
         az = -2.4 + 4.8 * k / (n - 1) + rng.uniform(-0.1, 0.1)
         el = rng.uniform(0.05, 0.15) if k % 2 == 0 else rng.uniform(0.5, 0.8)
-        rho = rng.uniform(12.0, 20.0)
+        rho = rng.uniform(*rho_m)
         if prev is not None:
             # To the next point along the sphere around the camera, 10 s (the tracker's pace), in
             # half-second waypoints.
@@ -71,7 +72,7 @@ def write_scene(d, seed, n):
         f.write("name,n_m,e_m,d_m,t_from_s,t_to_s\n")
         for name, p, t0, t1 in pts:
             q = base_to_ned(0.0, p)
-            q = [x + rng.gauss(0.0, 0.02) for x in q]
+            q = [x + rng.gauss(0.0, noise_m) for x in q]
             f.write(f"{name},{q[0]:.4f},{q[1]:.4f},{q[2]:.4f},{t0},{t1}\n")
 
 
@@ -80,18 +81,33 @@ def main():
     ap.add_argument("--bin", default="target/release/ptzloc")
     ap.add_argument("--seeds", default="1,2,3,4,5")
     ap.add_argument("--points", default="4,6")
+    ap.add_argument("--cache", help="keep each seed's simulator run in this folder and reuse it (the points file is rewritten each time)")
+    ap.add_argument("--distance-m", default="30,50", help="the points' distance from the camera, from,to (default 30,50)")
+    ap.add_argument("--point-noise-m", type=float, default=0.02, help="survey error of each point, σ per axis (the issue's 2 cm)")
     a = ap.parse_args()
     rows = []
+    rho_m = tuple(float(x) for x in a.distance_m.split(","))
     for seed in [int(s) for s in a.seeds.split(",")]:
         for n in [int(s) for s in a.points.split(",")]:
-            d = tempfile.mkdtemp(prefix=f"survey-{seed}-{n}-")
-            write_scene(d, seed, n)
+            if a.cache:
+                d = os.path.join(a.cache, f"survey-{seed}-{n}-{rho_m[0]:g}-{rho_m[1]:g}")
+                os.makedirs(d, exist_ok=True)
+            else:
+                d = tempfile.mkdtemp(prefix=f"survey-{seed}-{n}-")
+            write_scene(d, seed, n, a.point_noise_m, rho_m)
             out = os.path.join(d, "run")
-            r = subprocess.run([a.bin, "sim", "--trajectory", os.path.join(d, "path.csv"), "--camera-error", str(seed),
-                                "--camera-calibrated", "--out", out, "--json", "-q"], capture_output=True, text=True)
-            if r.returncode != 0:
-                sys.exit(f"sim failed: {r.stderr}")
-            rep = json.loads(r.stdout)
+            report = os.path.join(d, "sim.json")
+            if not os.path.exists(report):
+                # The run does not depend on the points' survey error, only the points file does.
+                r = subprocess.run([a.bin, "sim", "--trajectory", os.path.join(d, "path.csv"), "--camera-error", str(seed),
+                                    "--camera-calibrated", "--out", out, "--json", "-q"], capture_output=True, text=True)
+                if r.returncode != 0:
+                    sys.exit(f"sim failed: {r.stderr}")
+                with open(report + ".part", "w") as f:
+                    f.write(r.stdout)
+                os.replace(report + ".part", report)
+            with open(report) as f:
+                rep = json.load(f)
             mount = rep["camera_truth"]["mount"]
             s = subprocess.run([a.bin, "survey", "--points", os.path.join(d, "points.csv"), "--log",
                                 os.path.join(out, "estimates.jsonl"), "--json"], capture_output=True, text=True)
@@ -110,7 +126,8 @@ def main():
             rows.append((seed, n, dh, dl, dp))
             print(f"seed {seed}, {n} points: heading {dh:.3f}°, level {dl:.3f}°, position {dp*100:.1f} cm "
                   f"(true mount roll/pitch/yaw {math.degrees(mount['roll_rad']):.2f}/{math.degrees(mount['pitch_rad']):.2f}/"
-                  f"{math.degrees(mount['yaw_rad']):.2f}°; rms {sol['rms_angle_mrad']:.2f} mrad)", flush=True)
+                  f"{math.degrees(mount['yaw_rad']):.2f}°; rms {sol['rms_angle_mrad']:.2f} mrad; stated σ heading "
+                  f"{sol['sigma_heading_deg']:.3f}°, level {sol['sigma_level_deg']:.3f}°, position {sol['sigma_position_m']*100:.1f} cm)", flush=True)
     if rows:
         print(f"worst: heading {max(r[2] for r in rows):.3f}° (bound 0.2), level {max(r[3] for r in rows):.3f}° (0.1), "
               f"position {max(r[4] for r in rows)*100:.1f} cm (5)")

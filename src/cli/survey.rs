@@ -90,6 +90,9 @@ pub(crate) fn survey(a: SurveyArgs) -> ExitCode {
             "rms_angle_mrad": s.rms_angle_rad * 1e3,
             "rms_range_m": s.rms_range_m,
             "iterations": s.iterations,
+            "sigma_position_m": s.sigma.position_m,
+            "sigma_heading_deg": s.sigma.heading_rad.to_degrees(),
+            "sigma_level_deg": s.sigma.level_rad.to_degrees(),
         });
         return print(&format!("{v}\n"));
     }
