@@ -3,7 +3,7 @@
 
 For each seed: a camera drawn by `sim --camera-error SEED`, configured with its true lens, HFOV
 and latency but a level mount (`--camera-calibrated`, what `calibrate` gives before the survey);
-the ring held facing the camera for 5 s at each of N points 30-50 m away (--distance-m), around the camera, low and high in turn;
+the ring held facing the camera for 5 s at each of N points 20-28 m away (--distance-m), around the camera, low and high in turn;
 the points written in the site's frame (north-east-down, heading 0, camera at the origin) with
 2 cm of survey error; `ptzloc survey` on the run's estimates. Prints the heading, level and
 position errors against the true camera, convention-free: the pan zero's azimuth, the pan axis'
@@ -36,11 +36,12 @@ def angle(a, b):
     return math.acos(max(-1.0, min(1.0, sum(x * y for x, y in zip(a, b)) / (na * nb))))
 
 
-def write_scene(d, seed, n, noise_m=0.02, rho_m=(30.0, 50.0)):
-    """The survey's scene in folder `d`: path.csv, the ring held facing the camera for 5 s at each
-    of `n` points `rho_m` metres away, around the camera, low and high in turn, moved between them along
+def write_scene(d, seed, n, noise_m=0.02, rho_m=(20.0, 28.0)):
+    """The survey's scene in folder `d`: path.csv, the ring held facing the camera for 5 s (the first
+    20 s) at each of `n` points `rho_m` metres away, around the camera, low and high in turn, moved between them along
     the sphere in 10 s; points.csv, the points in the site's frame (north-east-down, heading 0,
-    camera at the origin) with `noise_m` of survey error (σ per axis) and the times the ring was held there."""
+    camera at the origin) with `noise_m` of survey error (σ per axis) and the times the ring was held
+    there (the last 3 s of each hold but half a second)."""
     rng = random.Random(seed * 100 + n)
     pts, traj, t, prev = [], [], 0.0, None
     sph = lambda rho, az, el: [rho * math.cos(el) * math.cos(az), rho * math.cos(el) * math.sin(az), rho * math.sin(el)]
@@ -56,9 +57,12 @@ def write_scene(d, seed, n, noise_m=0.02, rho_m=(30.0, 50.0)):
                 traj.append((t + 0.5 * j, sph(*[a0 + f * (a1 - a0) for a0, a1 in zip(prev, (rho, az, el))])))
             t += 10.0
         p = sph(rho, az, el)
-        traj.append((t, p)); traj.append((t + 5.0, p))
-        pts.append((f"p{k}", p, t + 1.5, t + 4.5))
-        t += 5.0
+        # The first point is held 20 s: the camera finds the ring there first (about 10 s of
+        # search at 20-28 m).
+        hold = 20.0 if k == 0 else 5.0
+        traj.append((t, p)); traj.append((t + hold, p))
+        pts.append((f"p{k}", p, t + hold - 3.5, t + hold - 0.5))
+        t += hold
         prev = (rho, az, el)
     with open(os.path.join(d, "path.csv"), "w") as f:
         # The ring held facing the camera (the robot's underside, body -z, towards it): body z
@@ -82,7 +86,7 @@ def main():
     ap.add_argument("--seeds", default="1,2,3,4,5")
     ap.add_argument("--points", default="4,6")
     ap.add_argument("--cache", help="keep each seed's simulator run in this folder and reuse it (the points file is rewritten each time)")
-    ap.add_argument("--distance-m", default="30,50", help="the points' distance from the camera, from,to (default 30,50)")
+    ap.add_argument("--distance-m", default="20,28", help="the points' distance from the camera, from,to (default 20,28: the widest zoom still finds the ring at 28 m)")
     ap.add_argument("--point-noise-m", type=float, default=0.02, help="survey error of each point, σ per axis (the issue's 2 cm)")
     a = ap.parse_args()
     rows = []
