@@ -388,8 +388,7 @@ mod tests {
 
     /// Synthetic observations of `n` points around a camera whose head is turned by `heading`
     /// and tilted by `mount`: directions with `ang` rad of noise, ranges with the σ the solver
-    /// assumes (3 %), the surveyed
-    /// coordinates with 2 cm.
+    /// assumes (3 %), the surveyed coordinates with 2 cm.
     fn scene(seed: u64, n: usize, ang: f64) -> (Vec<Observation>, Vec3, f64, Mount) {
         scene_at(seed, n, ang, 12.0..25.0)
     }
@@ -467,8 +466,8 @@ mod tests {
 
     /// Issue 22's bounds: heading within 0.2°, position within 5 cm, level within 0.1°, 4–6
     /// points with 2 cm of survey error, 5 seeds (15 cases); the points 12–25 m away, around the
-    /// camera, low and high in turn. Measured: heading ≤ 0.06°, position ≤ 4.5 cm in all;
-    /// level ≤ 0.1° in 12 of the 15, worst 0.18° (4 points), the limit 2 cm at 12–25 m sets.
+    /// camera, low and high in turn. Measured: heading ≤ 0.06°, position ≤ 4.3 cm in all;
+    /// level ≤ 0.1° in 12 of the 15, worst 0.17° (4 points), the limit 2 cm at 12–25 m sets.
     #[test]
     fn four_to_six_points_with_2_cm_noise_meet_the_bounds() {
         let mut level_met = 0;

@@ -37,11 +37,11 @@ def angle(a, b):
 
 
 def write_scene(d, seed, n, noise_m=0.02, rho_m=(20.0, 28.0)):
-    """The survey's scene in folder `d`: path.csv, the ring held facing the camera for 5 s (the first
-    20 s) at each of `n` points `rho_m` metres away, around the camera, low and high in turn, moved between them along
+    """The survey's scene in folder `d`: path.csv, the ring shown 12 m away for 5 s, then held
+    facing the camera for 5 s at each of `n` points `rho_m` metres away, around the camera, low and high in turn, moved between them along
     the sphere in 10 s; points.csv, the points in the site's frame (north-east-down, heading 0,
     camera at the origin) with `noise_m` of survey error (σ per axis) and the times the ring was held
-    there (the last 3 s of each hold but half a second)."""
+    there (from 1.5 s to 4.5 s into each hold)."""
     rng = random.Random(seed * 100 + n)
     pts, traj, t, prev = [], [], 0.0, None
     sph = lambda rho, az, el: [rho * math.cos(el) * math.cos(az), rho * math.cos(el) * math.sin(az), rho * math.sin(el)]
@@ -49,6 +49,12 @@ def write_scene(d, seed, n, noise_m=0.02, rho_m=(20.0, 28.0)):
         az = -2.4 + 4.8 * k / (n - 1) + rng.uniform(-0.1, 0.1)
         el = rng.uniform(0.05, 0.15) if k % 2 == 0 else rng.uniform(0.5, 0.8)
         rho = rng.uniform(*rho_m)
+        if k == 0:
+            # The ring is first shown 12 m away in the first point's direction for 5 s (the
+            # widest zoom's CNN does not find a ring 20 m or more away, whose image is 22 px
+            # across), then walked out to the point with the camera tracking it.
+            traj.append((0.0, sph(12.0, az, el))); traj.append((5.0, sph(12.0, az, el)))
+            t, prev = 5.0, (12.0, az, el)
         if prev is not None:
             # To the next point along the sphere around the camera, 10 s (the tracker's pace), in
             # half-second waypoints.
@@ -57,12 +63,9 @@ def write_scene(d, seed, n, noise_m=0.02, rho_m=(20.0, 28.0)):
                 traj.append((t + 0.5 * j, sph(*[a0 + f * (a1 - a0) for a0, a1 in zip(prev, (rho, az, el))])))
             t += 10.0
         p = sph(rho, az, el)
-        # The first point is held 20 s: the camera finds the ring there first (about 10 s of
-        # search at 20-28 m).
-        hold = 20.0 if k == 0 else 5.0
-        traj.append((t, p)); traj.append((t + hold, p))
-        pts.append((f"p{k}", p, t + hold - 3.5, t + hold - 0.5))
-        t += hold
+        traj.append((t, p)); traj.append((t + 5.0, p))
+        pts.append((f"p{k}", p, t + 1.5, t + 4.5))
+        t += 5.0
         prev = (rho, az, el)
     with open(os.path.join(d, "path.csv"), "w") as f:
         # The ring held facing the camera (the robot's underside, body -z, towards it): body z
