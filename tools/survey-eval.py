@@ -39,7 +39,7 @@ def angle(a, b):
 def write_scene(d, seed, n, noise_m=0.02, rho_m=(20.0, 28.0)):
     """The survey's scene in folder `d`: path.csv, the ring shown 12 m away for 5 s, then held
     facing the camera for 5 s at each of `n` points `rho_m` metres away, around the camera, low and high in turn, moved between them along
-    the sphere in 10 s; points.csv, the points in the site's frame (north-east-down, heading 0,
+    the sphere at 2.5 m/s on average (at least 10 s), easing in and out; points.csv, the points in the site's frame (north-east-down, heading 0,
     camera at the origin) with `noise_m` of survey error (σ per axis) and the times the ring was held
     there (from 1.5 s to 4.5 s into each hold)."""
     rng = random.Random(seed * 100 + n)
@@ -56,12 +56,18 @@ def write_scene(d, seed, n, noise_m=0.02, rho_m=(20.0, 28.0)):
             traj.append((0.0, sph(12.0, az, el))); traj.append((5.0, sph(12.0, az, el)))
             t, prev = 5.0, (12.0, az, el)
         if prev is not None:
-            # To the next point along the sphere around the camera, 10 s (the tracker's pace), in
-            # half-second waypoints.
-            for j in range(1, 20):
-                f = j / 20
-                traj.append((t + 0.5 * j, sph(*[a0 + f * (a1 - a0) for a0, a1 in zip(prev, (rho, az, el))])))
-            t += 10.0
+            # To the next point along the sphere around the camera at 2.5 m/s on average (a walk;
+            # the tracker at the zoom of 20-28 m loses a ring swept 180° in 10 s), at least 10 s,
+            # starting and stopping smoothly (a walker does not stop dead: at the narrowest zoom
+            # a dead stop throws the ring out of the tracker's ROI), in waypoints every half
+            # second or closer.
+            path = lambda f: sph(*[a0 + f * (a1 - a0) for a0, a1 in zip(prev, (rho, az, el))])
+            arc = sum(math.dist(path(i / 100), path((i + 1) / 100)) for i in range(100))
+            dur = max(10.0, arc / 2.5)
+            steps = int(math.ceil(dur / 0.5))
+            for j in range(1, steps):
+                traj.append((t + dur * j / steps, path((1 - math.cos(math.pi * j / steps)) / 2)))
+            t += dur
         p = sph(rho, az, el)
         traj.append((t, p)); traj.append((t + 5.0, p))
         pts.append((f"p{k}", p, t + 1.5, t + 4.5))

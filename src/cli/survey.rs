@@ -9,7 +9,9 @@ use std::process::ExitCode;
 pub(crate) struct SurveyArgs {
     /// The surveyed points: a CSV with the header `name,n_m,e_m,d_m,t_from_s,t_to_s` (the point
     /// in the site's local frame, north-east-down metres, and the log's t_mono_s while the ring
-    /// was held there). At least 4 points, best 12–25 m away, around the camera, low and high.
+    /// was held there). At least 4 points, around the camera, low and high, as far away as the
+    /// camera still tracks the ring (20–28 m at the widest zoom of the defaults): the level's error
+    /// is the points' survey error over their distance. The answer states its expected errors.
     #[arg(long, value_name = "FILE.csv")]
     points: PathBuf,
     /// The trajectory log of that time (`ptzloc run`'s trajectory.jsonl, or `sim --out`'s
