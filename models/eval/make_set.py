@@ -75,7 +75,6 @@ def conic_to_ellipse(pts):
     """The ellipse through points that lie on one (the projected circle): the conic's null vector,
     then centre, semi-axes and the major axis' angle from +u towards +v, folded to (-pi/2, pi/2]."""
     x, y = pts[:, 0], pts[:, 1]
-    m = np.stack([x * x, x * y, y * y, x, y, np.ones_like(x)], axis=1)
     # Conditioning: centre and scale the coordinates first.
     cx, cy, s = x.mean(), y.mean(), max(x.std(), y.std())
     xn, yn = (x - cx) / s, (y - cy) / s

@@ -911,7 +911,7 @@ fn limits(
 /// Whether camera `url` goes with `source`: the simulator's head (`sim`, `emulated:…`) with the
 /// simulated source (or a replay), a real camera with a real one.
 pub fn check_camera_url(url: &str, source: &SourceConfig) -> Result<(), Invalid> {
-    let simulated = url == "sim" || url.starts_with("emulated:");
+    let simulated = is_simulated_head(url);
     // A replay drives no camera: the file it was recorded with may name the simulator's.
     let needs_camera = !matches!(
         source,
@@ -939,6 +939,11 @@ pub fn check_camera_url(url: &str, source: &SourceConfig) -> Result<(), Invalid>
     Ok(())
 }
 
+/// The simulator's own head (`sim`) or the emulator of a protocol (`emulated:…`).
+fn is_simulated_head(url: &str) -> bool {
+    url == "sim" || url.starts_with("emulated:")
+}
+
 impl RawCamera {
     fn validate(self, source: &SourceConfig) -> Result<CameraConfig, Invalid> {
         let c = self;
@@ -947,7 +952,7 @@ impl RawCamera {
             _ => "panasonic://192.168.0.10".into(),
         });
         check_camera_url(&url, source)?;
-        let simulated = url == "sim" || url.starts_with("emulated:");
+        let simulated = is_simulated_head(&url);
         if let Some(p) = url.strip_prefix("emulated:") {
             if !["panasonic", "visca-udp", "visca-tcp"].contains(&p) {
                 return Err(Invalid::new(
