@@ -30,13 +30,25 @@ pub(crate) struct SynthArgs {
     /// the invisible ones. 0 keeps every first draw: the shipped model's training set.
     #[arg(long, default_value_t = 0.0, value_name = "FRACTION")]
     min_contrast: f32,
+    /// Which set: `paper` (§III-C's, the shipped model's) or `field` (adds what third-party
+    /// renders showed missing: rings from a ≈ 10 px of a 448-px ROI, separate beads, dim to
+    /// saturated LEDs, more green backgrounds, the drone's legs in front, navigation lights,
+    /// unlit rings and green lamps as negatives and distractors).
+    #[arg(long, value_enum, default_value_t = VariantArg::Paper)]
+    variant: VariantArg,
     /// No progress on stderr.
     #[arg(long, short)]
     quiet: bool,
 }
 
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum VariantArg {
+    Paper,
+    Field,
+}
+
 pub(crate) fn synth(a: SynthArgs) -> ExitCode {
-    use ptzloc::synth::{generate, SynthError, SynthOptions};
+    use ptzloc::synth::{generate, SynthError, SynthOptions, Variant};
     let opts = SynthOptions {
         out: a.out.clone(),
         count: a.count,
@@ -45,6 +57,10 @@ pub(crate) fn synth(a: SynthArgs) -> ExitCode {
         backgrounds: a.backgrounds.clone(),
         present_fraction: a.present_fraction,
         min_contrast: a.min_contrast,
+        variant: match a.variant {
+            VariantArg::Paper => Variant::Paper,
+            VariantArg::Field => Variant::Field,
+        },
     };
     let quiet = a.quiet;
     let mut last = usize::MAX;

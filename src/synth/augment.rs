@@ -59,7 +59,8 @@ fn paint(rng: &mut ChaCha8Rng, cv: &mut Canvas, m: &Mask, col: Rgb, k: f64) {
 
 /// Things that share the marker's colour but not its shape (filled discs, rectangles, straight
 /// LED strips, text-like strokes, short arcs, rings far too small), and rings of other colours.
-pub(crate) fn distractors(rng: &mut ChaCha8Rng, cv: &mut Canvas, n: usize) {
+/// With `field`, the too-small rings stay under half the field set's smallest marker.
+pub(crate) fn distractors(rng: &mut ChaCha8Rng, cv: &mut Canvas, n: usize, field: bool) {
     let s = cv.w as f64;
     let k = s / 299.0;
     for _ in 0..n {
@@ -152,7 +153,11 @@ pub(crate) fn distractors(rng: &mut ChaCha8Rng, cv: &mut Canvas, n: usize) {
             }
             5 => {
                 // A ring too small to be the marker (a ≥ 20·k): a small green circle.
-                let r = rng.gen_range(2.0..8.0) * k;
+                let r = if field {
+                    rng.gen_range(1.0..0.5 * super::ring::FIELD_MIN_A) * k
+                } else {
+                    rng.gen_range(2.0..8.0) * k
+                };
                 m.stroke(
                     &(0..=20)
                         .map(|i| {

@@ -280,7 +280,7 @@ fn facade(rng: &mut ChaCha8Rng, size: usize) -> Canvas {
     c
 }
 
-fn foliage(rng: &mut ChaCha8Rng, size: usize) -> Canvas {
+pub(crate) fn foliage(rng: &mut ChaCha8Rng, size: usize) -> Canvas {
     let dark = jitter(rng, [0.06, 0.12, 0.04], 0.04);
     let light = jitter(rng, [0.35, 0.5, 0.2], 0.12);
     let brown = jitter(rng, [0.3, 0.22, 0.12], 0.08);

@@ -15,6 +15,7 @@
 mod augment;
 mod background;
 mod canvas;
+mod drone;
 mod ring;
 
 use std::fs;
@@ -30,6 +31,7 @@ use serde::{Deserialize, Serialize};
 use crate::types::RgbImage;
 use canvas::{Canvas, Rgb};
 use ring::Ring;
+pub use ring::{Variant, FIELD_MIN_A};
 
 /// Smallest and largest image side accepted (below 64 px the smallest ring, 20·size/299, is
 /// under 5 px and the LED look is meaningless).
@@ -53,6 +55,8 @@ pub struct SynthOptions {
     /// Smallest contrast in [0, 1] a ring must show at the network's resolution (see
     /// [`visible_ring`]); 0 keeps every first draw, the set the shipped model was trained on.
     pub min_contrast: f32,
+    /// Which set: §III-C's, or the one that adds what third-party renders showed missing.
+    pub variant: Variant,
 }
 
 impl SynthOptions {
@@ -66,6 +70,7 @@ impl SynthOptions {
             backgrounds: None,
             present_fraction: 0.5,
             min_contrast: 0.0,
+            variant: Variant::Paper,
         }
     }
 }
@@ -136,6 +141,7 @@ pub(crate) struct Recipe {
     pub plain: Option<Rgb>,
     /// A ring's smallest contrast at the network's resolution (0: the first draw is kept).
     pub min_contrast: f32,
+    pub variant: Variant,
 }
 
 impl Recipe {
@@ -144,6 +150,7 @@ impl Recipe {
         full_arc: false,
         plain: None,
         min_contrast: 0.0,
+        variant: Variant::Paper,
     };
 }
 
@@ -304,19 +311,39 @@ fn render(
             let i = rng.gen_range(0..backgrounds.len());
             background::from_photo(&mut rng, &backgrounds[i], n)
         }
+        // Green by day behind a green ring: a quarter more foliage in the field set.
+        None if recipe.variant == Variant::Field && rng.gen_bool(0.25) => {
+            background::foliage(&mut rng, n)
+        }
         None => background::procedural(&mut rng, n),
     };
     let aug = recipe.augment;
+    let field = aug && recipe.variant == Variant::Field;
+    let k = n as f64 / 299.0;
     if aug {
         background::vary_exposure(&mut rng, &mut cv);
     }
     let clean = if aug { Some(cv.clone()) } else { None };
     if aug && rng.gen_bool(0.75) {
         let k = rng.gen_range(1..=5);
-        augment::distractors(&mut rng, &mut cv, k);
+        augment::distractors(&mut rng, &mut cv, k, field);
+    }
+    if field && !present {
+        field_negatives(&mut rng, &mut cv, n);
     }
     let ring = present.then(|| {
-        let mut r = Ring::random(&mut rng, n, recipe.full_arc);
+        let mut r = Ring::random_as(&mut rng, n, recipe.full_arc, recipe.variant);
+        // The drone behind its ring, and whether its legs come in front.
+        let drone = field && rng.gen_bool(0.5);
+        let mut front = false;
+        if drone {
+            let f = drone::Frame::of(&r);
+            let tips = drone::body(&mut rng, &mut cv, &f);
+            if rng.gen_bool(0.75) {
+                drone::nav_lights(&mut rng, &mut cv, &tips, k);
+            }
+            front = rng.gen_bool(0.5);
+        }
         r.adapt_to(augment::luminance_at(&cv, &r.arc_points(64)));
         if !aug {
             r.make_uniform();
@@ -326,6 +353,16 @@ fn render(
             r.draw(&mut cv.clone(), &mut rng);
         } else {
             r.draw(&mut cv, &mut rng);
+        }
+        if front {
+            drone::legs(&mut rng, &mut cv, &drone::Frame::of(&r));
+        }
+        if field && rng.gen_bool(0.1) {
+            let other = Ring::random_as(&mut rng, n, false, recipe.variant);
+            drone::unlit_ring(&mut rng, &mut cv, &other);
+        }
+        if field && rng.gen_bool(0.1) {
+            drone::green_lamps(&mut rng, &mut cv, k);
         }
         r
     });
@@ -357,6 +394,30 @@ fn render(
         cv.to_rgb8()
     };
     (img, ring)
+}
+
+/// The field set's hard negatives in a picture without the ring: a drone (its navigation lights
+/// on in four of five), an unlit ring, green lamps; each in some pictures, together in a few.
+fn field_negatives(rng: &mut ChaCha8Rng, cv: &mut Canvas, n: usize) {
+    let k = n as f64 / 299.0;
+    if rng.gen_bool(0.35) {
+        let r = Ring::random_as(rng, n, true, Variant::Field);
+        let f = drone::Frame::of(&r);
+        let tips = drone::body(rng, cv, &f);
+        if rng.gen_bool(0.8) {
+            drone::nav_lights(rng, cv, &tips, k);
+        }
+        if rng.gen_bool(0.5) {
+            drone::legs(rng, cv, &f);
+        }
+    }
+    if rng.gen_bool(0.15) {
+        let r = Ring::random_as(rng, n, true, Variant::Field);
+        drone::unlit_ring(rng, cv, &r);
+    }
+    if rng.gen_bool(0.15) {
+        drone::green_lamps(rng, cv, k);
+    }
 }
 
 /// Which images carry the ring: exactly round(count · fraction) of them, spread at random.
@@ -474,6 +535,7 @@ pub fn generate(
                 };
                 let recipe = Recipe {
                     min_contrast: o.min_contrast,
+                    variant: o.variant,
                     ..Recipe::FULL
                 };
                 let (img, label, _) =

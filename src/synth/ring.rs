@@ -12,6 +12,20 @@ use rand_chacha::ChaCha8Rng;
 use super::canvas::{Canvas, Mask, Rgb};
 use crate::types::Ellipse;
 
+/// Which training set a ring is drawn for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    /// §III-C's set, the one the shipped model was trained on: a ∈ [20, 140] px at 299 px.
+    Paper,
+    /// What the third-party renders showed missing (issue 21): rings from a ≈ 10 px of a 448-px
+    /// ROI, separate beads close up, dim to saturated LEDs, green backgrounds by day, a drone's
+    /// legs and skids in front, navigation lights and unlit rings as negatives and distractors.
+    Field,
+}
+
+/// The smallest semi-major axis of a [`Variant::Field`] ring at 299 px: 10 px of a 448-px ROI.
+pub const FIELD_MIN_A: f64 = 6.5;
+
 /// How the LEDs appear.
 #[derive(Debug, Clone, Copy)]
 pub(crate) enum Look {
@@ -54,19 +68,39 @@ impl Ring {
     /// Draws the ring's parameters for an image of `size` pixels; a ∈ [20, 140] and line
     /// widths scale with size/299 (§III-C's sizes are for 299-px images).
     pub fn random(rng: &mut ChaCha8Rng, size: usize, full_arc: bool) -> Ring {
+        Ring::random_as(rng, size, full_arc, Variant::Paper)
+    }
+
+    /// As [`Ring::random`], for a set of `variant`. [`Variant::Field`] draws a log-uniform from
+    /// [`FIELD_MIN_A`] (rings far smaller than §III-C's), beads more often and as few as a real
+    /// ring has (so close up they are separate dots), and LED strength from dim to saturated.
+    pub fn random_as(rng: &mut ChaCha8Rng, size: usize, full_arc: bool, variant: Variant) -> Ring {
+        let field = variant == Variant::Field;
         let k = size as f64 / 299.0;
         let g = rng.gen_range(150u8..=255);
         let r = rng.gen_range(0..=g - 15);
         let bl = rng.gen_range(0..=g - 15);
         let colour = [r as f32 / 255.0, g as f32 / 255.0, bl as f32 / 255.0];
-        let a0 = rng.gen_range(20.0..=140.0);
+        let a0 = if field {
+            rng.gen_range(FIELD_MIN_A.ln()..=140f64.ln()).exp()
+        } else {
+            rng.gen_range(20.0..=140.0)
+        };
         let a = a0 * k;
         let b = rng.gen_range(0.0..=a);
         let phi = rng.gen_range(-PI..=PI);
         // Beads are what high zoom (a large ring) shows; a line what low zoom shows.
-        let p_beads = 0.15 + 0.5 * (a0 - 20.0) / 120.0;
+        let p_beads = if field {
+            (0.25 + 0.6 * (a0 - FIELD_MIN_A) / (140.0 - FIELD_MIN_A)).min(0.85)
+        } else {
+            0.15 + 0.5 * (a0 - 20.0) / 120.0
+        };
         let look = if rng.gen_bool(p_beads) {
-            let count = rng.gen_range(30..=70);
+            let count = if field {
+                rng.gen_range(20..=72)
+            } else {
+                rng.gen_range(30..=70)
+            };
             let spacing = TAU * a / count as f64;
             let radius = (rng.gen_range(0.5..=4.0) * k).min((0.45 * spacing).max(0.5));
             Look::Beads {
@@ -76,7 +110,15 @@ impl Ring {
             }
         } else {
             Look::Line {
-                half_width: 0.5 * (rng.gen_range(1.0..=8.0) * k).max(1.0),
+                half_width: {
+                    let w = 0.5 * (rng.gen_range(1.0..=8.0) * k).max(1.0);
+                    // A far ring's line is no fatter than a third of its size.
+                    if field {
+                        w.min((0.3 * a).max(0.5))
+                    } else {
+                        w
+                    }
+                },
             }
         };
         let reach = match look {
@@ -130,7 +172,11 @@ impl Ring {
             glow_sigma,
             glow_gain,
             saturation,
-            led_gain: rng.gen_range(1.0..=2.5),
+            led_gain: if field {
+                rng.gen_range(0.25f32.ln()..=3.0f32.ln()).exp()
+            } else {
+                rng.gen_range(1.0..=2.5)
+            },
             bead_spread: rng.gen_range(0.0..=0.4),
         }
     }

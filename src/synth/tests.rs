@@ -140,6 +140,7 @@ fn drawn_ring_is_where_the_label_says() {
         full_arc: true,
         plain: Some([0.05, 0.05, 0.05]),
         min_contrast: 0.0,
+        variant: Variant::Paper,
     };
     let mut checked = 0;
     let (mut worst_c, mut worst_a) = (0.0f64, 0.0f64);
@@ -393,7 +394,48 @@ fn every_ring_labelled_present_shows_at_the_networks_resolution() {
         full_arc: true,
         plain: Some([0.3, 0.3, 0.3]),
         min_contrast: 0.0,
+        variant: Variant::Paper,
     };
     let (_, _, c) = render_with_contrast(rng_for(3, 0, 0), 299, &[], plain);
     assert!(c > 0.1, "plain ring: contrast {c:.3}");
+}
+
+/// The field set: the paper set's draws are untouched (its stream is the shipped model's set),
+/// the field rings reach down to [`FIELD_MIN_A`] (a third of them below the paper's 20 px at
+/// 299 px, as a log-uniform draw over [6.5, 140] gives: 37 %, within ±12 points over 120
+/// rings), every label stays inside the image, and a ring-free field picture differs from the
+/// paper's (its negatives are drawn).
+#[test]
+fn the_field_set_draws_small_rings_and_its_own_negatives() {
+    let field = Recipe {
+        variant: Variant::Field,
+        ..Recipe::FULL
+    };
+    let mut small = 0;
+    let n = 120;
+    for i in 0..n as u64 {
+        let (img, label, ring) = sample_with(3, i, 299, &[], true, field);
+        let r = ring.expect("present");
+        assert!(
+            r.a >= FIELD_MIN_A - 1e-9 && r.a <= 140.0 + 1e-9,
+            "a {}",
+            r.a
+        );
+        assert!(label.u > 0.0 && label.u < 299.0 && label.v > 0.0 && label.v < 299.0);
+        assert_eq!(img.dimensions(), (299, 299));
+        small += (r.a < 20.0) as usize;
+    }
+    let share = small as f64 / n as f64;
+    let expect = (20f64 / FIELD_MIN_A).ln() / (140f64 / FIELD_MIN_A).ln();
+    assert!((share - expect).abs() < 0.12, "{share} against {expect}");
+    let differ = (0..8u64)
+        .filter(|&i| {
+            sample_with(3, i, 299, &[], false, field).0
+                != sample_with(3, i, 299, &[], false, Recipe::FULL).0
+        })
+        .count();
+    assert!(
+        differ >= 4,
+        "{differ} of 8 ring-free field pictures differ from the paper's"
+    );
 }
