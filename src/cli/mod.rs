@@ -61,6 +61,10 @@ pub(crate) struct CnnArgs {
     /// The LEDs' colour; red or blue is swapped into the green channel the network was trained on.
     #[arg(long, value_enum, value_name = "COLOUR")]
     led_colour: Option<LedColourArg>,
+    /// An answer no LED pixels confirm counts only when sigmoid(logit) reaches this (0 to 1;
+    /// default: `[detect.cnn] unconfirmed_threshold`).
+    #[arg(long, value_name = "P")]
+    unconfirmed_threshold: Option<f64>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -81,6 +85,9 @@ impl CnnArgs {
         }
         if self.no_assist {
             p.assist = false;
+        }
+        if let Some(t) = self.unconfirmed_threshold {
+            p.unconfirmed_threshold = t;
         }
         if let Some(c) = self.led_colour {
             use ptzloc::detect::cnn::LedColour;

@@ -61,6 +61,11 @@ pub struct CnnParams {
     pub model: Option<PathBuf>,
     /// Presence when sigmoid(logit) exceeds this.
     pub presence_threshold: f64,
+    /// Without a track to check it against (`detect`, a search), an answer no LED pixels
+    /// confirm (neither refined nor assisted) counts only when sigmoid(logit) reaches this: the
+    /// network alone is believed when it is sure. While tracking, such an answer must instead
+    /// have the size the track expects (`[controller] track_size_jump`).
+    pub unconfirmed_threshold: f64,
     pub led_colour: LedColour,
     /// Sub-pixel refinement of the CNN's ellipse on the LED pixels (ours, beyond the paper).
     pub refine: bool,
@@ -87,11 +92,15 @@ pub struct CnnParams {
     pub cnn_centre_sigma_px: f64,
 }
 
+/// The default [`CnnParams::unconfirmed_threshold`], chosen on data (models/MODEL_CARD.md).
+pub const UNCONFIRMED_THRESHOLD: f64 = 0.75;
+
 impl Default for CnnParams {
     fn default() -> Self {
         CnnParams {
             model: None,
             presence_threshold: 0.15,
+            unconfirmed_threshold: UNCONFIRMED_THRESHOLD,
             led_colour: LedColour::Green,
             refine: true,
             refine_params: RefineParams::default(),
@@ -119,6 +128,13 @@ impl CnnParams {
                 "presence_threshold",
                 self.presence_threshold,
                 "at least 0 and below 1",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.unconfirmed_threshold) {
+            return Err(bad(
+                "unconfirmed_threshold",
+                self.unconfirmed_threshold,
+                "0 to 1 (1: only confirmed answers)",
             ));
         }
         if !(self.assist_agree_fraction > 0.0 && self.assist_agree_fraction <= 1.0) {
@@ -405,8 +421,8 @@ pub fn assisted_fit(
     e: &Ellipse,
 ) -> Option<Ellipse> {
     let fit = match p.led_colour {
-        LedColour::Green => det.detect(roi)?,
-        c => det.detect(&swap_into_green(roi, c))?,
+        LedColour::Green => det.detect_expecting(roi, Some(e.a))?,
+        c => det.detect_expecting(&swap_into_green(roi, c), Some(e.a))?,
     }
     .ellipse;
     let tol = p.assist_agree_fraction * e.a;
@@ -494,6 +510,10 @@ impl Detector for CnnDetector {
 
     fn confirms(&self) -> bool {
         self.params.refine
+    }
+
+    fn unconfirmed_threshold(&self) -> f64 {
+        self.params.unconfirmed_threshold
     }
 
     fn costly(&self) -> bool {

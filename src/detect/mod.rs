@@ -34,6 +34,11 @@ pub trait Detector: Send {
     fn confirms(&self) -> bool {
         false
     }
+    /// The score an answer no LED pixels confirm needs when no track vouches for it (the CNN's
+    /// `unconfirmed_threshold`; 0 for a detector whose answers are all its own fits).
+    fn unconfirmed_threshold(&self) -> f64 {
+        0.0
+    }
     /// A candidate from a cheaper detector run over the whole `frame`, for a second look where
     /// the search's windows found nothing (the CNN's assist proposes; the others have none).
     fn propose(&mut self, _frame: &RgbImage) -> Option<Detection> {

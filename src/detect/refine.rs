@@ -186,6 +186,51 @@ fn ridge_points_in(
     points
 }
 
+/// A ridge point shows the LED colour when, within this many px of it (or 6 % of a, up to
+/// 12 px), the LED channel's excess over both others peaks this many levels above its median
+/// there (a median below 0, another colour's glow, counts as 0): green glow stands out of a dark
+/// scene and of green foliage alike, white beads of neither.
+const COLOUR_REACH_PX: f64 = 3.0;
+const COLOUR_EXCESS: i16 = 20;
+/// The share of ridge points that must show the LED colour: a clipped white core still has a
+/// green glow beside it, while a ring of white beads, a pink one's white core or a white line
+/// has none.
+const MIN_COLOURED: f64 = 0.5;
+
+/// Whether at least [`MIN_COLOURED`] of `pts` show the LED colour near them.
+fn coloured(img: &RgbImage, pts: &[[f64; 2]], ch: usize, a: f64) -> bool {
+    if pts.is_empty() {
+        return false;
+    }
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let r = COLOUR_REACH_PX.max(0.06 * a).min(12.0).round() as i64;
+    let mut window: Vec<i16> = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+    let mut shows = |q: &[f64; 2]| {
+        let (cx, cy) = (q[0].floor() as i64, q[1].floor() as i64);
+        window.clear();
+        for y in (cy - r).max(0)..=(cy + r).min(h - 1) {
+            for x in (cx - r).max(0)..=(cx + r).min(w - 1) {
+                let px = img.get_pixel(x as u32, y as u32).0;
+                let other = (0..3)
+                    .filter(|&i| i != ch)
+                    .map(|i| px[i] as i16)
+                    .max()
+                    .unwrap_or(0);
+                window.push(px[ch] as i16 - other);
+            }
+        }
+        if window.is_empty() {
+            return false;
+        }
+        let mid = window.len() / 2;
+        let median = (*window.select_nth_unstable(mid).1).max(0);
+        let peak = window.iter().copied().max().unwrap_or(median);
+        peak - median >= COLOUR_EXCESS
+    };
+    let n = pts.iter().filter(|q| shows(q)).count();
+    n as f64 >= MIN_COLOURED * pts.len() as f64
+}
+
 /// How far, as a fraction of its prominence, a profile's peak must stand above its lower side.
 const RIDGE_DROP: f64 = 0.25;
 
@@ -238,12 +283,17 @@ pub fn refine_ellipse(
     let inner = wide.min(0.8 * e.b).max(1.0);
     let (mut cur, _) = supported(&ridge_points_in(img, e, colour, p, inner, wide, true))
         .or_else(|| supported(&ridge_points_in(img, e, colour, p, inner, wide, false)))?;
+    let mut support = Vec::new();
     for _ in 1..3 {
         let (fit, kept) = supported(&ridge_points(img, &cur, colour, p))?;
         if residual_px(&fit, &kept) > p.max_residual_px {
             return None;
         }
         cur = fit;
+        support = kept;
+    }
+    if !coloured(img, &support, channel_index(colour), cur.a) {
+        return None;
     }
     let tol = p.agree_px.max(p.agree_fraction * e.a);
     let dc = ((cur.u - e.u).powi(2) + (cur.v - e.v).powi(2)).sqrt();
@@ -308,6 +358,40 @@ pub(crate) mod tests {
             (r.a - truth.a).abs() < a_tol && (r.b - truth.b).abs() < tol,
             "{r:?}"
         );
+    }
+
+    /// A ring of white beads (unlit, in daylight), also in front of green foliage, gives ridges
+    /// as sharp as LEDs but no green beside them: not confirmed. The same ring with its cores
+    /// clipped white and a green glow around them is (centre within 0.3 px).
+    #[test]
+    fn refinement_asks_for_the_led_colour_beside_the_ridge() {
+        let truth = Ellipse::normalised(224.0, 230.0, 90.0, 60.0, 0.5);
+        let guess = Ellipse::normalised(228.0, 226.0, 96.0, 57.0, 0.45);
+        let p = RefineParams::default();
+        let green = ring(&truth, 448);
+        let mut white = green.clone();
+        for px in white.pixels_mut() {
+            let m = *px.0.iter().max().expect("3 channels");
+            px.0 = [m, m, m];
+        }
+        assert!(refine_ellipse(&white, &guess, LedColour::Green, &p).is_none());
+        let mut foliage = white.clone();
+        for px in foliage.pixels_mut() {
+            px.0[1] = px.0[1].max(140);
+        }
+        assert!(refine_ellipse(&foliage, &guess, LedColour::Green, &p).is_none());
+        let mut clipped = green.clone();
+        for px in clipped.pixels_mut() {
+            if px.0[1] >= 200 {
+                px.0 = [255, 255, 255];
+            }
+        }
+        let r = refine_ellipse(&clipped, &guess, LedColour::Green, &p).expect("clipped cores");
+        assert!(
+            (r.u - truth.u).abs() < 0.3 && (r.v - truth.v).abs() < 0.3,
+            "{r:?}"
+        );
+        assert!(refine_ellipse(&green, &guess, LedColour::Green, &p).is_some());
     }
 
     #[test]

@@ -52,6 +52,11 @@ pub struct TraditionalParams {
     pub min_blob_area_px: u32,
     /// Components whose bounding boxes are at most this far apart form one candidate, px (0–200).
     pub group_gap_px: f64,
+    /// The LEDs on the ring (0: not known). Close up they are separate dots further apart than
+    /// `group_gap_px`; a second grouping then joins components up to 1.5 times the spacing they
+    /// have on a ring of the expected size (2πa/leds; a from the CNN's answer when it asks, else
+    /// the spacing of the candidate beads themselves, see [`TraditionalDetector::detect_expecting`]).
+    pub ring_leds: u32,
     /// Gate on the fitted semi-major axis, px.
     pub min_semi_major_px: f64,
     pub max_semi_major_px: f64,
@@ -81,6 +86,7 @@ impl Default for TraditionalParams {
             close_radius_px: 1,
             min_blob_area_px: 3,
             group_gap_px: 12.0,
+            ring_leds: 0,
             min_semi_major_px: 5.0,
             max_semi_major_px: 1000.0,
             min_axis_ratio: 0.1,
@@ -118,6 +124,9 @@ impl TraditionalParams {
         }
         if !(0.0..=200.0).contains(&p.group_gap_px) {
             return Err(bad("group_gap_px", p.group_gap_px, "0 to 200 px"));
+        }
+        if p.ring_leds > 4096 {
+            return Err(bad("ring_leds", p.ring_leds, "0 (not known) to 4096"));
         }
         if !(p.min_semi_major_px >= 2.0 && p.min_semi_major_px.is_finite()) {
             return Err(bad(
@@ -298,6 +307,17 @@ impl Detector for TraditionalDetector {
     }
 
     fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+        self.detect_expecting(roi, None)
+    }
+}
+
+impl TraditionalDetector {
+    /// [`Detector::detect`] for a ring expected to have semi-major axis `expect_a` px (the CNN's
+    /// answer, when it asks for the fit): besides the grouping at `group_gap_px`, components are
+    /// also grouped up to 1.5 times the bead spacing 2π·a/`ring_leds`. Without an expectation, or
+    /// with `ring_leds` 0, the spacing is the beads' own: the median distance from each small
+    /// component to its nearest neighbour, when there are at least 6 of them.
+    pub fn detect_expecting(&mut self, roi: &RgbImage, expect_a: Option<f64>) -> Option<Detection> {
         let p = &self.params;
         let (w, h) = (roi.width() as usize, roi.height() as usize);
         if w < 3 || h < 3 {
@@ -318,45 +338,15 @@ impl Detector for TraditionalDetector {
         if comps.is_empty() {
             return None;
         }
-        // Single-linkage grouping on bounding-box gaps (high zoom: separate beads).
-        let k = comps.len();
-        let mut parent: Vec<usize> = (0..k).collect();
-        fn find(parent: &mut [usize], mut i: usize) -> usize {
-            while parent[i] != i {
-                parent[i] = parent[parent[i]];
-                i = parent[i];
-            }
-            i
-        }
-        for i in 0..k {
-            for j in i + 1..k {
-                let (a, b) = (&comps[i].bbox, &comps[j].bbox);
-                let gx = (b[0] as f64 - a[2] as f64).max(a[0] as f64 - b[2] as f64) - 1.0;
-                let gy = (b[1] as f64 - a[3] as f64).max(a[1] as f64 - b[3] as f64) - 1.0;
-                if gx.max(gy) <= p.group_gap_px {
-                    let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
-                    parent[ri] = rj;
-                }
-            }
-        }
-        let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
-        for i in 0..k {
-            let root = find(&mut parent, i);
-            groups.entry(root).or_default().push(i);
-        }
-        let mut candidates: Vec<Vec<usize>> = Vec::new();
-        for members in groups.into_values() {
-            if members.len() > 1 {
-                // A large component may be the ring with a distractor grouped beside it.
-                for &m in &members {
-                    let b = comps[m].bbox;
-                    let size = (b[2] - b[0]).max(b[3] - b[1]) as f64 + 1.0;
-                    if size >= 2.0 * p.min_semi_major_px {
-                        candidates.push(vec![m]);
+        let mut candidates = group(&comps, p.group_gap_px, p.min_semi_major_px);
+        if let Some(gap) = bead_gap(&comps, expect_a, p.ring_leds) {
+            if gap > p.group_gap_px {
+                for c in group(&comps, gap.min(MAX_BEAD_GAP_PX), p.min_semi_major_px) {
+                    if !candidates.contains(&c) {
+                        candidates.push(c);
                     }
                 }
             }
-            candidates.push(members);
         }
 
         let mut best: Option<Scored> = None;
@@ -366,7 +356,7 @@ impl Detector for TraditionalDetector {
             for &m in cand {
                 pts.extend_from_slice(&comps[m].contour);
             }
-            if let Some(s) = self.evaluate(&pts, &mask, w, h) {
+            if let Some(s) = self.evaluate(&pts, &mask, roi) {
                 if best.is_none_or(|b| s.score > b.score) {
                     best = Some(s);
                 }
@@ -374,12 +364,11 @@ impl Detector for TraditionalDetector {
         }
         best.map(|s| Detection::fitted(s.ellipse, s.score))
     }
-}
 
-impl TraditionalDetector {
     /// Steps 4–5 for one candidate's contour points.
-    fn evaluate(&self, pts: &[[f64; 2]], mask: &[u8], w: usize, h: usize) -> Option<Scored> {
+    fn evaluate(&self, pts: &[[f64; 2]], mask: &[u8], img: &RgbImage) -> Option<Scored> {
         let p = &self.params;
+        let (w, h) = (img.width() as usize, img.height() as usize);
         if pts.len() < p.min_contour_points as usize {
             return None;
         }
@@ -433,8 +422,16 @@ impl TraditionalDetector {
         if coverage < p.min_coverage {
             return None;
         }
+        // A few collinear beads: the points spread across the ellipse far less than its own
+        // b/a says (any arc of 180° or more spreads at least 0.43·b/a, measured as below).
+        if spread_ratio(pts) < COLLINEAR_SPREAD * e.b / e.a {
+            return None;
+        }
         // Interior fill: a ring is hollow. Samples at normalised radii 0, 0.2, 0.4.
+        // One bead or a lamp: its clipped white core is the "hole" a green halo rings, where a
+        // ring's hole shows the scene behind it.
         let mut inside = 0usize;
+        let mut white = 0usize;
         let mut total = 0usize;
         for (rad, n) in [(0.0, 1usize), (0.2, 8), (0.4, 16)] {
             for k in 0..n {
@@ -445,15 +442,17 @@ impl TraditionalDetector {
                 if u >= 0.0 && v >= 0.0 && (u as usize) < w && (v as usize) < h {
                     total += 1;
                     inside += mask[v as usize * w + u as usize] as usize;
+                    let px = img.get_pixel(u as u32, v as u32).0;
+                    white += (px[0].min(px[1]).min(px[2]) >= p.saturated_min) as usize;
                 }
             }
         }
-        let fill = if total == 0 {
-            0.0
+        let (fill, whiteness) = if total == 0 {
+            (0.0, 0.0)
         } else {
-            inside as f64 / total as f64
+            (inside as f64 / total as f64, white as f64 / total as f64)
         };
-        if fill > p.max_interior_fill {
+        if fill > p.max_interior_fill || whiteness > MAX_INTERIOR_WHITE {
             return None;
         }
         let score = coverage * (1.0 - fill) / (1.0 + (residual / p.max_residual_px).powi(2));
@@ -462,6 +461,136 @@ impl TraditionalDetector {
             score: score.clamp(0.0, 1.0),
         })
     }
+}
+
+/// The widest bead-spacing gap the second grouping uses, px.
+const MAX_BEAD_GAP_PX: f64 = 200.0;
+/// A fit is refused when its points spread across it less than this times its b/a
+/// ([`spread_ratio`]): a full ellipse's points give 1, a 180° arc at least 0.43.
+const COLLINEAR_SPREAD: f64 = 0.3;
+/// A fit is refused when more than this share of its interior samples is clipped white.
+const MAX_INTERIOR_WHITE: f64 = 0.5;
+
+/// √(λmin/λmax) of the points' covariance: b/a for points spread evenly around an ellipse,
+/// 0 for points on a line.
+fn spread_ratio(pts: &[[f64; 2]]) -> f64 {
+    let n = pts.len() as f64;
+    if n < 2.0 {
+        return 0.0;
+    }
+    let (mu, mv) = pts
+        .iter()
+        .fold((0.0, 0.0), |(a, b), q| (a + q[0] / n, b + q[1] / n));
+    let (mut suu, mut svv, mut suv) = (0.0, 0.0, 0.0);
+    for q in pts {
+        let (du, dv) = (q[0] - mu, q[1] - mv);
+        suu += du * du;
+        svv += dv * dv;
+        suv += du * dv;
+    }
+    let tr = 0.5 * (suu + svv);
+    let d = (0.25 * (suu - svv).powi(2) + suv * suv).sqrt();
+    let (hi, lo) = (tr + d, (tr - d).max(0.0));
+    if hi <= 0.0 {
+        0.0
+    } else {
+        (lo / hi).sqrt()
+    }
+}
+
+/// The candidates of single-linkage grouping on bounding-box gaps up to `gap` px (high zoom:
+/// separate beads); a group's large members also stand alone (the ring with a distractor
+/// grouped beside it).
+fn group(comps: &[Component], gap: f64, min_semi_major: f64) -> Vec<Vec<usize>> {
+    let k = comps.len();
+    let mut parent: Vec<usize> = (0..k).collect();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    for i in 0..k {
+        for j in i + 1..k {
+            if bbox_gap(&comps[i].bbox, &comps[j].bbox) <= gap {
+                let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                parent[ri] = rj;
+            }
+        }
+    }
+    let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    for i in 0..k {
+        let root = find(&mut parent, i);
+        groups.entry(root).or_default().push(i);
+    }
+    let mut candidates: Vec<Vec<usize>> = Vec::new();
+    for members in groups.into_values() {
+        if members.len() > 1 {
+            for &m in &members {
+                let b = comps[m].bbox;
+                let size = (b[2] - b[0]).max(b[3] - b[1]) as f64 + 1.0;
+                if size >= 2.0 * min_semi_major {
+                    candidates.push(vec![m]);
+                }
+            }
+        }
+        candidates.push(members);
+    }
+    candidates
+}
+
+/// The gap between two inclusive bounding boxes, px (negative when they overlap).
+fn bbox_gap(a: &[usize; 4], b: &[usize; 4]) -> f64 {
+    let gx = (b[0] as f64 - a[2] as f64).max(a[0] as f64 - b[2] as f64) - 1.0;
+    let gy = (b[1] as f64 - a[3] as f64).max(a[1] as f64 - b[3] as f64) - 1.0;
+    gx.max(gy)
+}
+
+/// The second grouping's gap: 1.5 bead spacings. From the expected a and the LED count when
+/// both are known; else from the median nearest-neighbour distance of the small components (at
+/// most 4 times the median area), when there are at least 6.
+fn bead_gap(comps: &[Component], expect_a: Option<f64>, leds: u32) -> Option<f64> {
+    if let (Some(a), true) = (expect_a, leds > 0) {
+        return (a.is_finite() && a > 0.0).then(|| 1.5 * std::f64::consts::TAU * a / leds as f64);
+    }
+    // Beads are the small components: at most 4 times the median area.
+    let mut areas: Vec<usize> = comps.iter().map(|c| c.area).collect();
+    areas.sort_unstable();
+    let median = *areas.get(areas.len() / 2)?;
+    let beads: Vec<[f64; 2]> = comps
+        .iter()
+        .filter(|c| c.area <= 4 * median)
+        .map(|c| {
+            [
+                0.5 * (c.bbox[0] + c.bbox[2]) as f64,
+                0.5 * (c.bbox[1] + c.bbox[3]) as f64,
+            ]
+        })
+        .collect();
+    if beads.len() < 6 {
+        return None;
+    }
+    let mut nn: Vec<f64> = beads
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            beads
+                .iter()
+                .enumerate()
+                .filter(|&(j, _)| j != i)
+                .map(|(_, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    nn.sort_by(f64::total_cmp);
+    let spacing = nn[nn.len() / 2];
+    let gap = 1.5 * spacing;
+    // Limited by the expected ring when there is one: no more than a sixth of its circumference.
+    Some(match expect_a {
+        Some(a) if a.is_finite() && a > 0.0 => gap.min(std::f64::consts::TAU * a / 6.0),
+        _ => gap,
+    })
 }
 
 /// √((x/a)² + (y/b)²) of `q` in `e`'s axes: 1 on the ellipse.
@@ -691,6 +820,86 @@ mod tests {
         draw_ring(&mut img, &truth, 60, 2.5, 2.0, FULL);
         let d = detector().detect(&img).expect("ring not found");
         assert_close(&d, &truth, "high zoom");
+    }
+
+    /// A close ring of 24 separate beads, 30 px apart at the major axis's ends (bounding boxes
+    /// 20–25 px apart, beyond the 12-px grouping): the default grouping alone misses it; the
+    /// second grouping finds it within `assert_close`'s tolerances, from the beads' own spacing,
+    /// and from the CNN's expected a with `ring_leds` set.
+    #[test]
+    fn separate_beads_are_grouped_by_their_spacing() {
+        let truth = Ellipse::normalised(224.0, 230.0, 120.0, 95.0, 0.3);
+        let mut img = dark(448, 448, 5);
+        draw_ring(&mut img, &truth, 24, 2.5, 1.5, FULL);
+        let d = detector()
+            .detect(&img)
+            .expect("found from the beads' own spacing");
+        assert_close(&d, &truth, "own spacing");
+        let mut p = TraditionalParams {
+            ring_leds: 24,
+            ..TraditionalParams::default()
+        };
+        let mut det = TraditionalDetector::new(p.clone()).unwrap();
+        let d = det
+            .detect_expecting(&img, Some(100.0))
+            .expect("found from the expected size");
+        assert_close(&d, &truth, "expected size");
+        // Without the second grouping (its gap no wider than the first), nothing fits.
+        let comps = {
+            let mask = det.colour_mask(&img);
+            let m = morph(&morph(&mask, 448, 448, 1, true), 448, 448, 1, false);
+            components(&m, 448, 448, 3, 256)
+        };
+        p.ring_leds = 0;
+        let gap = bead_gap(&comps, None, 0).expect("24 beads give a spacing");
+        assert!(gap > 2.0 * p.group_gap_px, "gap {gap}");
+        let singles = group(&comps, p.group_gap_px, p.min_semi_major_px);
+        assert!(singles.iter().all(|c| c.len() <= 2), "{singles:?}");
+    }
+
+    /// A lamp (a clipped white disc in a green halo, a navigation light or one bead close up)
+    /// looks like a small annulus to the mask; its white interior refuses it. The same halo
+    /// around a dark hole (a small ring) is kept.
+    #[test]
+    fn a_lamp_with_a_white_core_is_not_a_ring() {
+        let mut img = dark(200, 200, 6);
+        fill_disc(&mut img, 100.0, 100.0, 16.0, [40, 230, 70]);
+        fill_disc(&mut img, 100.0, 100.0, 11.0, [255, 255, 255]);
+        assert!(detector().detect(&img).is_none(), "a lamp taken for a ring");
+        fill_disc(&mut img, 100.0, 100.0, 11.0, [12, 14, 12]);
+        let d = detector().detect(&img).expect("the small ring");
+        assert!((d.ellipse.a - 13.5).abs() < 2.0, "{:?}", d.ellipse);
+    }
+
+    /// The spread measure behind the collinearity refusal: b/a for a whole ellipse's points
+    /// (to 1e-3), at least 0.43·b/a for any 180° arc of it, under 0.01 for points on a line.
+    #[test]
+    fn the_spread_of_points_is_their_ellipse_b_over_a() {
+        let e = Ellipse::normalised(50.0, 60.0, 40.0, 16.0, 0.7);
+        let on = |t0: f64, span: f64| -> Vec<[f64; 2]> {
+            let (s, c) = e.phi.sin_cos();
+            (0..400)
+                .map(|i| {
+                    let t = t0 + span * i as f64 / 400.0;
+                    let (x, y) = (e.a * t.cos(), e.b * t.sin());
+                    [e.u + c * x - s * y, e.v + s * x + c * y]
+                })
+                .collect()
+        };
+        let ratio = e.b / e.a;
+        assert!((spread_ratio(&on(0.0, std::f64::consts::TAU)) - ratio).abs() < 1e-3);
+        for k in 0..12 {
+            let t0 = k as f64 * std::f64::consts::TAU / 12.0;
+            let r = spread_ratio(&on(t0, std::f64::consts::PI));
+            assert!(
+                r >= 0.43 * ratio && r >= COLLINEAR_SPREAD * ratio,
+                "t0 {t0}: {r}"
+            );
+        }
+        let line: Vec<[f64; 2]> = (0..10)
+            .map(|i| [3.0 * i as f64, 2.0 * i as f64 + 1.0])
+            .collect();
+        assert!(spread_ratio(&line) < 0.01);
     }
 
     #[test]

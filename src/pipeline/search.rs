@@ -48,7 +48,7 @@ pub fn detect_with_second_look(
     // Several ROIs: the search's windows (also while tracking, when the marker's predicted
     // direction falls outside the frame).
     let searching = rois.len() >= 2;
-    let confirms = det.confirms();
+    let confirms = (det.confirms(), det.unconfirmed_threshold());
     let keep = |d: &Detection| kept(d, searching, confirms, controller, pose);
     let Some(first) = best_in_rois(det, image, rois, &keep) else {
         if !searching {
@@ -65,18 +65,23 @@ pub fn detect_with_second_look(
 }
 
 /// Whether an answer counts. While searching with `acquire_needs_fit` and a detector that
-/// confirms, only one the LED pixels confirm; otherwise, one no LED pixels confirm must have
-/// about the size the track expects at `pose`.
+/// confirms, only one the LED pixels confirm. Otherwise one no LED pixels confirm must have
+/// about the size the track expects at `pose`, and when there is no track to vouch for it (a
+/// search, or no pose: `ptzloc detect`), a score of at least `sure` (the detector's
+/// [`unconfirmed_threshold`](Detector::unconfirmed_threshold)).
 fn kept(
     d: &Detection,
     searching: bool,
-    confirms: bool,
+    (confirms, sure): (bool, f64),
     controller: &Controller,
     pose: Option<&PtzPose>,
 ) -> bool {
     let needs_fit = searching && controller.params().acquire_needs_fit && confirms;
+    let tracked = !searching && pose.is_some();
     d.confirmed()
-        || (!needs_fit && pose.is_none_or(|p| controller.size_plausible(d.ellipse.diameter(), p)))
+        || (!needs_fit
+            && (tracked || d.score >= sure)
+            && pose.is_none_or(|p| controller.size_plausible(d.ellipse.diameter(), p)))
 }
 
 /// What one budgeted search frame looked at and found.
@@ -100,7 +105,7 @@ pub fn search_budgeted(
     controller: &Controller,
     pose: Option<&PtzPose>,
 ) -> SearchLook {
-    let confirms = det.confirms();
+    let confirms = (det.confirms(), det.unconfirmed_threshold());
     let keep = |d: &Detection| kept(d, true, confirms, controller, pose);
     let mut rejected = Vec::new();
     // The best answer and the window it was found in (None: a proposal's ROI).
@@ -381,6 +386,61 @@ mod tests {
             tilt_rad: 0.3,
             zoom_state: zoom_pos.round() as u8,
             zoom_pos,
+        }
+    }
+
+    /// The CNN alone, at `score`, with `sure` as its unconfirmed threshold.
+    struct Unsure {
+        score: f64,
+        sure: f64,
+    }
+
+    impl Detector for Unsure {
+        fn name(&self) -> &'static str {
+            "unsure"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            let mut d = with_stage(white(roi)?, Stage::Cnn);
+            d.score = self.score;
+            Some(d)
+        }
+        fn confirms(&self) -> bool {
+            true
+        }
+        fn unconfirmed_threshold(&self) -> f64 {
+            self.sure
+        }
+    }
+
+    /// An answer no LED pixels confirm, below the unconfirmed threshold (0.5 against 0.75),
+    /// counts while a track vouches for it (one ROI at a pose) and nowhere else: not in a search
+    /// (with `acquire_needs_fit` off, which would refuse it anyway) nor without a pose
+    /// (`ptzloc detect`). At 0.8 it counts in all three.
+    #[test]
+    fn an_unconfirmed_answer_needs_a_track_or_a_sure_network() {
+        let img = frame();
+        let pose = pose_at_zoom(0.0);
+        let p = ControllerParams {
+            acquire_needs_fit: false,
+            ..ControllerParams::default()
+        };
+        let c = Controller::new(p, ZoomTable::paper(), 1920, 1080).unwrap();
+        let windows = c.plan(0.0, &pose);
+        assert!(windows.len() > 1, "searching");
+        let track = [Roi {
+            x: 800,
+            y: 300,
+            w: 448,
+            h: 448,
+        }];
+        for (score, everywhere) in [(0.5, false), (0.8, true)] {
+            let mut d = Unsure { score, sure: 0.75 };
+            let tracked = detect_with_second_look(&mut d, &img, &track, &c, Some(&pose));
+            assert!(tracked.is_some(), "score {score}, tracking");
+            let searched = detect_with_second_look(&mut d, &img, &windows, &c, Some(&pose));
+            assert_eq!(searched.is_some(), everywhere, "score {score}, searching");
+            let alone = detect_with_second_look(&mut d, &img, &track, &c, None);
+            assert_eq!(alone.is_some(), everywhere, "score {score}, no pose");
         }
     }
 
