@@ -189,9 +189,10 @@ fn ridge_points_in(
 /// A ridge point shows the LED colour when, within this many px of it (or 6 % of a, up to
 /// 12 px), the LED channel's excess over both others peaks this many levels above its median
 /// there (a median below 0, another colour's glow, counts as 0): green glow stands out of a dark
-/// scene and of green foliage alike, white beads of neither.
+/// scene and of green foliage alike, white beads of neither. 12 levels: the dimmest LED colours
+/// `ptzloc synth` draws leave an excess of about 15 (20 refused some of its rings).
 const COLOUR_REACH_PX: f64 = 3.0;
-const COLOUR_EXCESS: i16 = 20;
+const COLOUR_EXCESS: i16 = 12;
 /// The share of ridge points that must show the LED colour: a clipped white core still has a
 /// green glow beside it, while a ring of white beads, a pink one's white core or a white line
 /// has none.

@@ -17,12 +17,29 @@ pub fn search_image(
     p: &ControllerParams,
 ) -> Result<Option<Detection>, ControlError> {
     let (w, h) = image.dimensions();
+    let c = Controller::new(*p, ZoomTable::paper(), w, h)?;
     if w <= p.roi_px && h <= p.roi_px {
-        return Ok(detect_in_rois(det, image, &[Roi { x: 0, y: 0, w, h }]));
+        return Ok(detect_in_one_roi(det, image, &c));
     }
     let rois = sliding_windows(w, h, p.roi_px, p.window_overlap_px);
-    let c = Controller::new(*p, ZoomTable::paper(), w, h)?;
     Ok(detect_with_second_look(det, image, &rois, &c, None))
+}
+
+/// An image of one ROI, looked at as the tracking would look next: when the detector's answer
+/// is a ring small enough that the tracking ROI for it ([`Controller::look_at`]) is under two
+/// thirds of the image, the detector looks again in that ROI, where the ring is larger in the
+/// network's input, and that answer is kept when it counts. No track vouches here, so an answer
+/// no LED pixels confirm needs a sure network ([`Detector::unconfirmed_threshold`]).
+fn detect_in_one_roi(det: &mut dyn Detector, image: &Pixels, c: &Controller) -> Option<Detection> {
+    let (w, h) = image.dimensions();
+    let sure = det.unconfirmed_threshold();
+    let keep = |d: &Detection| d.confirmed() || d.score >= sure;
+    let first = best_in_rois(det, image, &[Roi { x: 0, y: 0, w, h }], &|_| true)?;
+    let closer = c
+        .look_at(&first)
+        .filter(|r| 3 * r.w.max(r.h) < 2 * w.max(h))
+        .and_then(|r| best_in_rois(det, image, &[r], &keep));
+    closer.or(Some(first).filter(keep))
 }
 
 /// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
@@ -415,7 +432,7 @@ mod tests {
     /// An answer no LED pixels confirm, below the unconfirmed threshold (0.5 against 0.75),
     /// counts while a track vouches for it (one ROI at a pose) and nowhere else: not in a search
     /// (with `acquire_needs_fit` off, which would refuse it anyway) nor without a pose
-    /// (`ptzloc detect`). At 0.8 it counts in all three.
+    /// (`ptzloc detect`, on a frame or on an image of one ROI). At 0.8 it counts everywhere.
     #[test]
     fn an_unconfirmed_answer_needs_a_track_or_a_sure_network() {
         let img = frame();
@@ -441,7 +458,63 @@ mod tests {
             assert_eq!(searched.is_some(), everywhere, "score {score}, searching");
             let alone = detect_with_second_look(&mut d, &img, &track, &c, None);
             assert_eq!(alone.is_some(), everywhere, "score {score}, no pose");
+            // `ptzloc detect` on an image of one ROI's size.
+            let mut roi = RgbImage::new(448, 448);
+            roi.put_pixel(200, 200, image::Rgb([255, 255, 255]));
+            let one = search_image(&mut d, &roi.into(), &p).unwrap();
+            assert_eq!(one.is_some(), everywhere, "score {score}, one ROI");
         }
+    }
+
+    /// In an image of one ROI, a coarse answer `a` px across (the network alone, unsure); in a
+    /// crop under 300 px, a confirmed one (as the refinement confirms a ring large enough).
+    struct Coarse {
+        a: f64,
+    }
+
+    impl Detector for Coarse {
+        fn name(&self) -> &'static str {
+            "coarse"
+        }
+        fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+            let mut d = white(roi)?;
+            if roi.width() > 300 {
+                d = with_stage(d, Stage::Cnn);
+                d.ellipse.a = self.a;
+                d.score = 0.5;
+            } else {
+                d = with_stage(d, Stage::Refined);
+            }
+            Some(d)
+        }
+        fn confirms(&self) -> bool {
+            true
+        }
+        fn unconfirmed_threshold(&self) -> f64 {
+            0.75
+        }
+    }
+
+    /// `ptzloc detect` on one ROI looks again where a small answer points, in the ROI the
+    /// tracking would give it (8a, at least roi_min_px = 224: under two thirds of 448 for a = 16),
+    /// and keeps what counts there; a large answer gets no second look (8 · 40 = 320 px).
+    #[test]
+    fn a_small_answer_is_looked_at_as_the_tracking_would() {
+        let p = ControllerParams::default();
+        let mut roi = RgbImage::new(448, 448);
+        roi.put_pixel(300, 120, image::Rgb([255, 255, 255]));
+        let img: Pixels = roi.into();
+        let found = search_image(&mut Coarse { a: 16.0 }, &img, &p).unwrap();
+        let d = found.expect("the closer look confirms the small ring");
+        assert_eq!(stage_of(&d), Some(Stage::Refined));
+        assert!(
+            (d.ellipse.u - 300.0).abs() < 0.5 && (d.ellipse.v - 120.0).abs() < 0.5,
+            "in the image's pixels: {:?}",
+            d.ellipse
+        );
+        assert!(search_image(&mut Coarse { a: 40.0 }, &img, &p)
+            .unwrap()
+            .is_none());
     }
 
     #[test]
