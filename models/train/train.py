@@ -47,6 +47,17 @@ from model import HEADS, LOSS_SCALINGS, MU, EllipseNet, ellipse_loss  # noqa: E4
 ROI_PX = 448.0
 
 
+def concat(sets: list[SynthSet]) -> SynthSet:
+    """The rows of several sets, in order; they must share the image sizes."""
+    if len({(d.source_size, d.input_size) for d in sets}) != 1:
+        raise ValueError("the --data folders differ in image size: "
+                         + ", ".join(f"{d.source_size}px" for d in sets))
+    if len(sets) == 1:
+        return sets[0]
+    return SynthSet(torch.cat([d.images for d in sets]), torch.cat([d.targets for d in sets]),
+                    [f for d in sets for f in d.files], sets[0].source_size, sets[0].input_size)
+
+
 def set_seeds(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed)
@@ -108,10 +119,13 @@ def train(args: argparse.Namespace) -> dict:
     torch.set_num_threads(args.threads)
     set_seeds(args.seed)
     t0 = time.time()
-    data = load_synth(args.data, args.input, limit=args.limit)
-    tr, va = split_train_val(data, args.val_frac)
-    print(f"loaded {len(data)} images ({data.source_size}px -> {args.input}px) "
-          f"train {len(tr)} val {len(va)} in {time.time() - t0:.1f}s", flush=True)
+    # Several folders: each gives its own validation rows (its last --val-frac), so a mixed
+    # set is judged on each of its parts.
+    parts = [split_train_val(load_synth(d, args.input, limit=args.limit), args.val_frac) for d in args.data]
+    tr, va = (concat([p[i] for p in parts]) for i in (0, 1))
+    data = tr
+    print(f"loaded {len(tr) + len(va)} images from {len(parts)} folder(s) ({data.source_size}px -> "
+          f"{args.input}px) train {len(tr)} val {len(va)} in {time.time() - t0:.1f}s", flush=True)
 
     net = EllipseNet(args.width, head=args.head, input_size=args.input).to(memory_format=torch.channels_last)
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
@@ -128,7 +142,7 @@ def train(args: argparse.Namespace) -> dict:
     ckpt_path = out / f"{args.name}.pt"
     log_path = out / f"{args.name}.train.json"
     log = {
-        "args": vars(args) | {"data": str(args.data), "out": str(args.out)},
+        "args": vars(args) | {"data": [str(d) for d in args.data], "out": str(args.out)},
         "mu": mu, "input_spec": INPUT_SPEC, "target_spec": TARGET_SPEC,
         "n_train": len(tr), "n_val": len(va), "source_size": data.source_size,
         "epochs": [], "step_losses": [],
@@ -180,7 +194,7 @@ def train(args: argparse.Namespace) -> dict:
                 "state_dict": net.state_dict(), "width": args.width, "input": args.input,
                 "head": args.head, "loss": args.loss,
                 "epoch": epoch + 1, "val": val, "input_spec": INPUT_SPEC,
-                "target_spec": TARGET_SPEC, "data": str(args.data), "seed": args.seed,
+                "target_spec": TARGET_SPEC, "data": [str(d) for d in args.data], "seed": args.seed,
             }, ckpt_path)
             log["best_epoch"] = epoch + 1
         log_path.write_text(json.dumps(log, indent=1))
@@ -196,7 +210,8 @@ def parser() -> argparse.ArgumentParser:
         epilog="Example: python models/train/train.py --data synth/ --out models/ --width 0.5 "
                "--input 128 --epochs 40 --batch 64 --seed 0   (then models/train/export.py)",
     )
-    p.add_argument("--data", required=True, type=Path, help="folder written by `ptzloc synth`")
+    p.add_argument("--data", required=True, type=Path, nargs="+",
+                   help="folder(s) written by `ptzloc synth` (of one image size), trained on together")
     p.add_argument("--out", required=True, type=Path, help="folder for NAME.pt and NAME.train.json")
     p.add_argument("--name", default="ellipse_cnn", help="file stem (default ellipse_cnn)")
     p.add_argument("--width", type=float, default=0.5, help="MobileNetV2 width multiplier (default 0.5)")
