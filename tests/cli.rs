@@ -329,7 +329,9 @@ fn detect_takes_a_configuration_and_a_threshold_and_reads_by_content() {
     let o = ptzloc(&["detect", "--config", bad.to_str().unwrap(), ring]);
     assert_eq!(o.status.code(), Some(78), "{}", stderr(&o));
     assert!(stderr(&o).contains("bad.toml:2:1"), "{}", stderr(&o));
-    // The CNN's presence threshold: at 0 every image has a ring, by default a blank one has none.
+    // The CNN's presence threshold: with both thresholds at 0 every image has a ring, by default a
+    // blank one has none; the presence threshold alone at 0 still leaves an answer no LED pixels
+    // confirm to the unconfirmed threshold (0.75), which the network's guess on a blank ROI misses.
     let blank = dir.path().join("blank.png");
     image::RgbImage::from_pixel(448, 448, image::Rgb([30, 30, 30]))
         .save(&blank)
@@ -337,8 +339,12 @@ fn detect_takes_a_configuration_and_a_threshold_and_reads_by_content() {
     let blank = blank.to_str().unwrap();
     assert_eq!(detect_json(&[blank])[0]["present"], false);
     assert_eq!(
-        detect_json(&["--threshold", "0", blank])[0]["present"],
+        detect_json(&["--threshold", "0", "--unconfirmed-threshold", "0", blank])[0]["present"],
         true
+    );
+    assert_eq!(
+        detect_json(&["--threshold", "0", blank])[0]["present"],
+        false
     );
     let o = ptzloc(&["detect", "--threshold", "1.5", blank]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
