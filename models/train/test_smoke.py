@@ -104,3 +104,27 @@ def test_train_command_then_export_runs_in_onnxruntime(tmp_path):
     assert rep["vs_fp32"]["per_column_max"]["presence_logit"] < 0.05, rep["vs_fp32"]
     sess = ort.InferenceSession(str(fp16), providers=["CPUExecutionProvider"])
     assert sess.get_inputs()[0].type == "tensor(float)" and sess.get_outputs()[0].type == "tensor(float)"
+
+
+def test_two_folders_are_split_each_on_its_own_and_must_share_a_size(tmp_path):
+    """`--data A B`: each folder gives its own last 10 % as validation rows, so the validation
+    holds rows of both; folders of different image sizes are refused by name."""
+    data_dir = smoke_dir()
+    a = load_synth(data_dir, 64, limit=40)
+    b = load_synth(data_dir, 64, limit=20)
+    parts = [train.split_train_val(d, 0.1) for d in (a, b)]
+    tr, va = (train.concat([p[i] for p in parts]) for i in (0, 1))
+    assert (len(tr), len(va)) == (36 + 18, 4 + 2)
+    # The validation rows are each folder's last ones, in order.
+    assert va.files == a.files[36:40] + b.files[18:20]
+    assert torch.equal(va.images[4:], b.images[18:20])
+    other = train.SynthSet(b.images, b.targets, b.files, b.source_size + 1, b.input_size)
+    with pytest.raises(ValueError, match="differ in image size"):
+        train.concat([a, other])
+    # And the command trains on both.
+    rc = train.main(["--data", str(data_dir), str(data_dir), "--out", str(tmp_path), "--width", "0.35",
+                     "--input", "64", "--epochs", "1", "--batch", "8", "--max-steps", "2", "--limit", "32",
+                     "--seed", "0"])
+    assert rc == 0
+    log = json.loads((tmp_path / "ellipse_cnn.train.json").read_text())
+    assert log["args"]["data"] == [str(data_dir)] * 2 and log["n_val"] == 2 * 3
