@@ -28,12 +28,12 @@ pub fn search_image(
 /// An image of one ROI, looked at as the tracking would look next: when the detector's answer
 /// is a ring small enough that the tracking ROI for it ([`Controller::look_at`]) is under two
 /// thirds of the image, the detector looks again in that ROI, where the ring is larger in the
-/// network's input, and that answer is kept when it counts. No track vouches here, so an answer
-/// no LED pixels confirm needs a sure network ([`Detector::unconfirmed_threshold`]).
+/// network's input, and that answer is kept when it counts ([`kept`] with no pose: no track
+/// vouches here, so an answer no LED pixels confirm needs a sure network).
 fn detect_in_one_roi(det: &mut dyn Detector, image: &Pixels, c: &Controller) -> Option<Detection> {
     let (w, h) = image.dimensions();
-    let sure = det.unconfirmed_threshold();
-    let keep = |d: &Detection| d.confirmed() || d.score >= sure;
+    let confirms = (det.confirms(), det.unconfirmed_threshold());
+    let keep = |d: &Detection| kept(d, false, confirms, c, None);
     let first = best_in_rois(det, image, &[Roi { x: 0, y: 0, w, h }], &|_| true)?;
     let closer = c
         .look_at(&first)
