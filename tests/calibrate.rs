@@ -79,9 +79,14 @@ fn the_procedure_recovers_a_camera_that_is_not_the_configured_one() {
     for (k, img) in frames.into_iter().enumerate() {
         let (w, h) = (img.width() as f64, img.height() as f64);
         let px = ptzloc::capture::convert::Pixels::from(img);
-        let d = ptzloc::pipeline::search::search_image(det.as_mut(), &px, &cfg.controller)
-            .unwrap()
-            .unwrap_or_else(|| panic!("state {k}: no ring"));
+        let d = ptzloc::pipeline::search::search_image(
+            det.as_mut(),
+            &px,
+            &cfg.controller,
+            &ptzloc::pipeline::proposals::ProposalParams::of(&cfg),
+        )
+        .unwrap()
+        .unwrap_or_else(|| panic!("state {k}: no ring"));
         let r = ptzloc::calibrate::ring_range(
             &d.ellipse,
             w,

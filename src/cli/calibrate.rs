@@ -140,6 +140,7 @@ pub(crate) fn calibrate(a: CalibrateArgs) -> ExitCode {
                     det.as_mut(),
                     &pixels,
                     &cfg.controller,
+                    &ptzloc::pipeline::proposals::ProposalParams::of(&cfg),
                 ) {
                     Ok(d) => d,
                     Err(e) => return fail(EXIT_FAILURE, e),

@@ -63,6 +63,10 @@ pub(crate) fn detect(a: DetectArgs) -> ExitCode {
         Err(e) => return fail(EXIT_FAILURE, e),
     };
     let cp = cfg.controller;
+    let props = ptzloc::pipeline::proposals::ProposalParams {
+        colour: settings.cnn.led_colour,
+        ..ptzloc::pipeline::proposals::ProposalParams::of(&cfg)
+    };
     let mut failures = 0;
     let mut out = std::io::stdout().lock();
     for path in &a.images {
@@ -80,7 +84,7 @@ pub(crate) fn detect(a: DetectArgs) -> ExitCode {
                 continue;
             }
         };
-        let det = match search::search_image(detector.as_mut(), &img, &cp) {
+        let det = match search::search_image(detector.as_mut(), &img, &cp, &props) {
             Ok(d) => d,
             Err(e) => return fail(EXIT_FAILURE, e),
         };

@@ -17,6 +17,11 @@ use serde::{Deserialize, Serialize};
 pub struct RefineParams {
     /// Angles sampled around the ellipse.
     pub samples: usize,
+    /// Where those give too few points, the angles of a second try (0: none): by day a ring's
+    /// beads are separate dots on a dark hoop, each under one or two of 90 angles, and a
+    /// finer sweep puts several points on every bead (the support asked stays
+    /// `min_support · samples` points).
+    pub bead_samples: usize,
     /// Half-length of each normal profile: max(this, band_fraction·a) pixels.
     pub band_px: f64,
     pub band_fraction: f64,
@@ -39,6 +44,7 @@ impl Default for RefineParams {
     fn default() -> Self {
         RefineParams {
             samples: 90,
+            bead_samples: 360,
             band_px: 5.0,
             band_fraction: 0.12,
             capture_fraction: 0.3,
@@ -96,29 +102,49 @@ pub fn ridge_points(
     p: &RefineParams,
 ) -> Vec<[f64; 2]> {
     let half = p.band_px.max(p.band_fraction * e.a);
-    ridge_points_in(img, e, colour, p, half, half, true)
+    let sweep = Sweep {
+        samples: p.samples,
+        inner: half,
+        outer: half,
+        ridge: true,
+    };
+    ridge_points_in(img, e, colour, p, sweep)
 }
 
-/// As [`ridge_points`], each profile running from `inner` pixels inside to `outer` outside;
-/// `ridge` asks for a peak that falls on both of its sides.
+/// How the profiles of one pass are taken: at `samples` angles, each running from `inner`
+/// pixels inside the ellipse to `outer` outside; `ridge` asks for a peak that falls on both of
+/// its sides.
+#[derive(Debug, Clone, Copy)]
+struct Sweep {
+    samples: usize,
+    inner: f64,
+    outer: f64,
+    ridge: bool,
+}
+
+/// As [`ridge_points`], with the profiles of `sweep`.
 fn ridge_points_in(
     img: &RgbImage,
     e: &Ellipse,
     colour: LedColour,
     p: &RefineParams,
-    inner: f64,
-    outer: f64,
-    ridge: bool,
+    sweep: Sweep,
 ) -> Vec<[f64; 2]> {
+    let Sweep {
+        samples,
+        inner,
+        outer,
+        ridge,
+    } = sweep;
     let ch = channel_index(colour);
     let (sp, cp) = e.phi.sin_cos();
     let step = 0.5;
     let n_steps = ((inner + outer) / step).round() as usize + 1;
-    let mut points = Vec::with_capacity(p.samples);
+    let mut points = Vec::with_capacity(samples);
     let mut prof = vec![0.0; n_steps];
     let b = e.b.max(0.5);
-    for k in 0..p.samples {
-        let t = std::f64::consts::TAU * k as f64 / p.samples as f64;
+    for k in 0..samples {
+        let t = std::f64::consts::TAU * k as f64 / samples as f64;
         let (st, ct) = t.sin_cos();
         let (lx, ly) = (e.a * ct, b * st);
         let px = e.u + cp * lx - sp * ly;
@@ -232,6 +258,29 @@ fn coloured(img: &RgbImage, pts: &[[f64; 2]], ch: usize, a: f64) -> bool {
     n as f64 >= MIN_COLOURED * pts.len() as f64
 }
 
+/// The sectors of equal angle (about the ellipse's centre, in its own frame) of the ring, and
+/// how many of them the bead sweep's points must reach: a ring of 24 beads or more puts one in
+/// every sector, legs or the body hide a few.
+const SECTORS: usize = 16;
+const MIN_SECTORS: usize = 10;
+
+/// Whether `pts` reach at least [`MIN_SECTORS`] of the [`SECTORS`] sectors of `e`.
+fn around(e: &Ellipse, pts: &[[f64; 2]]) -> bool {
+    let (sp, cp) = e.phi.sin_cos();
+    let mut hit = [false; SECTORS];
+    for q in pts {
+        let (dx, dy) = (q[0] - e.u, q[1] - e.v);
+        let (x, y) = (
+            (cp * dx + sp * dy) / e.a,
+            (-sp * dx + cp * dy) / e.b.max(0.5),
+        );
+        let t = y.atan2(x).rem_euclid(std::f64::consts::TAU);
+        let k = ((t / std::f64::consts::TAU * SECTORS as f64) as usize).min(SECTORS - 1);
+        hit[k] = true;
+    }
+    hit.iter().filter(|&&h| h).count() >= MIN_SECTORS
+}
+
 /// How far, as a fraction of its prominence, a profile's peak must stand above its lower side.
 const RIDGE_DROP: f64 = 0.25;
 
@@ -273,6 +322,21 @@ pub fn refine_ellipse(
     if !(e.a.is_finite() && e.a > 2.0) {
         return None;
     }
+    refine_with(img, e, colour, p, p.samples).or_else(|| {
+        (p.bead_samples > p.samples)
+            .then(|| refine_with(img, e, colour, p, p.bead_samples))
+            .flatten()
+    })
+}
+
+/// [`refine_ellipse`] with profiles at `samples` angles.
+fn refine_with(
+    img: &RgbImage,
+    e: &Ellipse,
+    colour: LedColour,
+    p: &RefineParams,
+    samples: usize,
+) -> Option<Ellipse> {
     // A wide first pass around the CNN's ellipse, then two narrow ones around the last fit; each
     // fit drops the points far from it (the drone's body, a leg's glint) and fits again. The
     // first pass asks for ridges, and where too few show (a guess so coarse that the line lies
@@ -280,13 +344,35 @@ pub fn refine_ellipse(
     let supported = |pts: &[[f64; 2]]| {
         trimmed_fit(pts).filter(|(_, kept)| kept.len() as f64 >= p.min_support * p.samples as f64)
     };
+    let half = |e: &Ellipse| p.band_px.max(p.band_fraction * e.a);
     let wide = p.band_px.max(p.capture_fraction * e.a);
     let inner = wide.min(0.8 * e.b).max(1.0);
-    let (mut cur, _) = supported(&ridge_points_in(img, e, colour, p, inner, wide, true))
-        .or_else(|| supported(&ridge_points_in(img, e, colour, p, inner, wide, false)))?;
+    let sweep = |inner, outer, ridge| Sweep {
+        samples,
+        inner,
+        outer,
+        ridge,
+    };
+    let (mut cur, _) = supported(&ridge_points_in(
+        img,
+        e,
+        colour,
+        p,
+        sweep(inner, wide, true),
+    ))
+    .or_else(|| {
+        supported(&ridge_points_in(
+            img,
+            e,
+            colour,
+            p,
+            sweep(inner, wide, false),
+        ))
+    })?;
     let mut support = Vec::new();
     for _ in 1..3 {
-        let (fit, kept) = supported(&ridge_points(img, &cur, colour, p))?;
+        let h = half(&cur);
+        let (fit, kept) = supported(&ridge_points_in(img, &cur, colour, p, sweep(h, h, true)))?;
         if residual_px(&fit, &kept) > p.max_residual_px {
             return None;
         }
@@ -294,6 +380,11 @@ pub fn refine_ellipse(
         support = kept;
     }
     if !coloured(img, &support, channel_index(colour), cur.a) {
+        return None;
+    }
+    // A finer sweep finds several points on every bright dot, so a few green lights in a row
+    // would give it the support it asks for: the points must also reach around the ring.
+    if samples > p.samples && !around(&cur, &support) {
         return None;
     }
     let tol = p.agree_px.max(p.agree_fraction * e.a);
@@ -311,11 +402,17 @@ pub(crate) mod tests {
     /// A ring of 56 glowing LED beads in channel `ch` (the others at 40 % of it) on a grey wall,
     /// drawn with known sub-pixel geometry.
     pub(crate) fn ring_in(e: &Ellipse, w: u32, ch: usize) -> RgbImage {
+        beads_in(e, w, ch, 56, 1.6, 1.0)
+    }
+
+    /// `n` beads of Gaussian radius `sigma` px evenly around `e`, on the first `arc` of it (1:
+    /// the whole ring), drawn as [`ring_in`] draws its 56.
+    fn beads_in(e: &Ellipse, w: u32, ch: usize, n: usize, sigma: f64, arc: f64) -> RgbImage {
         let mut img = RgbImage::from_pixel(w, w, image::Rgb([40, 45, 50]));
         let (sp, cp) = e.phi.sin_cos();
-        let beads: Vec<(f64, f64)> = (0..56)
+        let beads: Vec<(f64, f64)> = (0..n)
             .map(|k| {
-                let t = std::f64::consts::TAU * k as f64 / 56.0;
+                let t = arc * std::f64::consts::TAU * k as f64 / n as f64;
                 let (lx, ly) = (e.a * t.cos(), e.b * t.sin());
                 (e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly)
             })
@@ -325,8 +422,7 @@ pub(crate) mod tests {
             let g: f64 = beads
                 .iter()
                 .map(|&(bx, by)| {
-                    260.0
-                        * (-((fx - bx).powi(2) + (fy - by).powi(2)) / (2.0 * 1.6f64.powi(2))).exp()
+                    260.0 * (-((fx - bx).powi(2) + (fy - by).powi(2)) / (2.0 * sigma.powi(2))).exp()
                 })
                 .sum();
             for (i, v) in px.0.iter_mut().enumerate() {
@@ -402,6 +498,35 @@ pub(crate) mod tests {
             Ellipse::normalised(221.8, 230.4, 97.0, 60.0, 0.25),
             0.3,
         );
+    }
+
+    /// Close up by day: 24 small beads on a ring of a = 120 px, 27 px apart or more, each under
+    /// one or two of the 90 angles. The sweep at 90 angles finds too few points; the bead sweep
+    /// refines the coarse guess to within 0.3 px on centre, a and b.
+    #[test]
+    fn separate_beads_are_refined_by_the_finer_sweep() {
+        let truth = Ellipse::normalised(224.3, 230.6, 120.4, 88.2, 0.3);
+        let img = beads_in(&truth, 448, 1, 24, 1.0, 1.0);
+        let guess = Ellipse::normalised(230.0, 226.0, 128.0, 84.0, 0.25);
+        let coarse = RefineParams {
+            bead_samples: 0,
+            ..RefineParams::default()
+        };
+        assert!(refine_ellipse(&img, &guess, LedColour::Green, &coarse).is_none());
+        assert_refines_in(&img, truth, guess, 0.3, 0.3);
+    }
+
+    /// Sixteen green lights on a third of an ellipse give the bead sweep points enough, on 6 of
+    /// its 16 sectors: refused, as a ring must reach around (a whole ring of the same lights is
+    /// refined).
+    #[test]
+    fn the_bead_sweep_refuses_an_arc_of_lights() {
+        let truth = Ellipse::normalised(224.3, 230.6, 120.4, 88.2, 0.3);
+        let guess = Ellipse::normalised(230.0, 226.0, 128.0, 84.0, 0.25);
+        let arc = beads_in(&truth, 448, 1, 16, 1.6, 1.0 / 3.0);
+        assert!(refine_ellipse(&arc, &guess, LedColour::Green, &RefineParams::default()).is_none());
+        let whole = beads_in(&truth, 448, 1, 48, 1.6, 1.0);
+        assert_refines_in(&whole, truth, guess, 0.3, 0.3);
     }
 
     #[test]

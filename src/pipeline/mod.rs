@@ -175,13 +175,8 @@ impl Pipeline {
         let detector = crate::detect::build(cfg.detect.detector, &cfg.detect)?;
         let lp = localiser_params(cfg, width, height, fps);
         let localiser = Localiser::new(lp, cfg.filter.kind, seed)?;
-        let proposals = ProposalParams {
-            colour: cfg.led_colour,
-            level_min: cfg.detect.traditional.green_min,
-            margin: cfg.detect.traditional.green_margin,
-            max_extent_px: 2 * cfg.controller.roi_px,
-        };
-        Ok(Pipeline::new(controller, detector, localiser, 1.0 / fps).with_proposals(proposals))
+        Ok(Pipeline::new(controller, detector, localiser, 1.0 / fps)
+            .with_proposals(ProposalParams::of(cfg)))
     }
 
     pub fn controller(&self) -> &Controller {

@@ -55,6 +55,19 @@ impl Default for ProposalParams {
     }
 }
 
+impl ProposalParams {
+    /// The colour test `cfg` describes: the marker's colour and the traditional detector's
+    /// thresholds; candidates up to two search ROIs wide.
+    pub fn of(cfg: &crate::config::Config) -> Self {
+        ProposalParams {
+            colour: cfg.led_colour,
+            level_min: cfg.detect.traditional.green_min,
+            margin: cfg.detect.traditional.green_margin,
+            max_extent_px: 2 * cfg.controller.roi_px,
+        }
+    }
+}
+
 /// A place to look: the centre and half the larger side of the candidate's bounding box, in
 /// frame pixels, and its LED pixels counted in the pass (the rank).
 #[derive(Debug, Clone, Copy, PartialEq)]

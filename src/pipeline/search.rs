@@ -5,24 +5,45 @@
 use crate::capture::convert::Pixels;
 use crate::control::{sliding_windows, ControlError, Controller, ControllerParams};
 use crate::detect::Detector;
+use crate::pipeline::proposals::{self, ProposalParams};
 use crate::ptz::ZoomTable;
 use crate::types::{Detection, PtzPose, Roi};
 
+/// The LED-colour candidates a whole-image search looks at besides its windows: as many as a
+/// few search frames of the appliance would (`[controller] search_budget` 2 gives one a frame).
+const IMAGE_PROPOSALS: usize = 8;
+
 /// The marker in a whole image, as `ptzloc detect` looks: an image of at most `p.roi_px` a side
-/// is one ROI; a larger one is searched as the appliance searches a frame (the sliding windows,
-/// then the second look, or the look where the detector's proposal points).
+/// is one ROI; a larger one is searched as the appliance searches a frame: the best
+/// [`IMAGE_PROPOSALS`] LED-colour candidates of `props` ([`proposals::led_blobs`]) in their own
+/// ROIs and every sliding window, then the second look at a window's find; when none of those
+/// counts, the look where the detector's proposal points.
 pub fn search_image(
     det: &mut dyn Detector,
     image: &Pixels,
     p: &ControllerParams,
+    props: &ProposalParams,
 ) -> Result<Option<Detection>, ControlError> {
     let (w, h) = image.dimensions();
     let c = Controller::new(*p, ZoomTable::paper(), w, h)?;
+    let candidates: Vec<Roi> = proposals::led_blobs(image, props)
+        .iter()
+        .take(IMAGE_PROPOSALS)
+        .filter_map(|q| c.look_around(q.u, q.v, q.radius_px))
+        .collect();
     if w <= p.roi_px && h <= p.roi_px {
-        return Ok(detect_in_one_roi(det, image, &c));
+        return Ok(detect_in_one_roi(det, image, &c, &candidates));
     }
-    let rois = sliding_windows(w, h, p.roi_px, p.window_overlap_px);
-    Ok(detect_with_second_look(det, image, &rois, &c, None))
+    let windows = sliding_windows(w, h, p.roi_px, p.window_overlap_px);
+    if let Some(d) = search_budgeted(det, image, &candidates, &windows, &c, None).detection {
+        return Ok(Some(d));
+    }
+    let confirms = (det.confirms(), det.unconfirmed_threshold());
+    let keep = |d: &Detection| kept(d, true, confirms, &c, None);
+    let Some(roi) = det.propose(&image.rgb()).and_then(|d| c.look_at(&d)) else {
+        return Ok(None);
+    };
+    Ok(best_in_rois(det, image, &[roi], &keep))
 }
 
 /// An image of one ROI, looked at as the tracking would look next: when the detector's answer
@@ -30,16 +51,24 @@ pub fn search_image(
 /// thirds of the image, the detector looks again in that ROI, where the ring is larger in the
 /// network's input, and that answer is kept when it counts ([`kept`] with no pose: no track
 /// vouches here, so an answer no LED pixels confirm needs a sure network).
-fn detect_in_one_roi(det: &mut dyn Detector, image: &Pixels, c: &Controller) -> Option<Detection> {
+fn detect_in_one_roi(
+    det: &mut dyn Detector,
+    image: &Pixels,
+    c: &Controller,
+    candidates: &[Roi],
+) -> Option<Detection> {
     let (w, h) = image.dimensions();
     let confirms = (det.confirms(), det.unconfirmed_threshold());
     let keep = |d: &Detection| kept(d, false, confirms, c, None);
-    let first = best_in_rois(det, image, &[Roi { x: 0, y: 0, w, h }], &|_| true)?;
-    let closer = c
-        .look_at(&first)
+    let first = best_in_rois(det, image, &[Roi { x: 0, y: 0, w, h }], &|_| true);
+    let closer = first
+        .as_ref()
+        .and_then(|f| c.look_at(f))
         .filter(|r| 3 * r.w.max(r.h) < 2 * w.max(h))
         .and_then(|r| best_in_rois(det, image, &[r], &keep));
-    closer.or(Some(first).filter(keep))
+    closer
+        .or(first.filter(keep))
+        .or_else(|| best_in_rois(det, image, candidates, &keep))
 }
 
 /// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
@@ -461,7 +490,7 @@ mod tests {
             // `ptzloc detect` on an image of one ROI's size.
             let mut roi = RgbImage::new(448, 448);
             roi.put_pixel(200, 200, image::Rgb([255, 255, 255]));
-            let one = search_image(&mut d, &roi.into(), &p).unwrap();
+            let one = search_image(&mut d, &roi.into(), &p, &ProposalParams::default()).unwrap();
             assert_eq!(one.is_some(), everywhere, "score {score}, one ROI");
         }
     }
@@ -504,7 +533,13 @@ mod tests {
         let mut roi = RgbImage::new(448, 448);
         roi.put_pixel(300, 120, image::Rgb([255, 255, 255]));
         let img: Pixels = roi.into();
-        let found = search_image(&mut Coarse { a: 16.0 }, &img, &p).unwrap();
+        let found = search_image(
+            &mut Coarse { a: 16.0 },
+            &img,
+            &p,
+            &ProposalParams::default(),
+        )
+        .unwrap();
         let d = found.expect("the closer look confirms the small ring");
         assert_eq!(stage_of(&d), Some(Stage::Refined));
         assert!(
@@ -512,9 +547,59 @@ mod tests {
             "in the image's pixels: {:?}",
             d.ellipse
         );
-        assert!(search_image(&mut Coarse { a: 40.0 }, &img, &p)
-            .unwrap()
-            .is_none());
+        assert!(search_image(
+            &mut Coarse { a: 40.0 },
+            &img,
+            &p,
+            &ProposalParams::default()
+        )
+        .unwrap()
+        .is_none());
+    }
+
+    /// An 8 × 8 patch of LED green at (`x`, `y`) with the "ring" (the white pixel) inside it.
+    fn green_patch(img: &mut RgbImage, x: u32, y: u32) {
+        for dy in 0..8 {
+            for dx in 0..8 {
+                img.put_pixel(x + dx, y + dy, image::Rgb([0, 230, 0]));
+            }
+        }
+        img.put_pixel(x + 3, y + 3, image::Rgb([255, 255, 255]));
+    }
+
+    /// `ptzloc detect` looks where the LED-colour candidates are, as the appliance's search does:
+    /// a detector that sees the ring only in ROIs up to 300 px finds it neither in one 448-px ROI
+    /// nor in a frame's 448-px windows, but in the 224-px ROI of the green patch, in both; without
+    /// the patch, nothing (nor from a frame of nothing but the white pixel).
+    #[test]
+    fn detect_looks_at_the_led_colour_candidates() {
+        let p = ControllerParams::default();
+        let props = ProposalParams::default();
+        let narrow = || Narrow {
+            max_side: 300,
+            proposal: None,
+        };
+        for (w, h, x, y) in [(448, 448, 300, 120), (1920, 1080, 1400, 700)] {
+            let mut img = RgbImage::new(w, h);
+            img.put_pixel(x + 3, y + 3, image::Rgb([255, 255, 255]));
+            let plain: Pixels = img.clone().into();
+            assert!(
+                search_image(&mut narrow(), &plain, &p, &props)
+                    .unwrap()
+                    .is_none(),
+                "{w}x{h}: no candidate, no look small enough"
+            );
+            green_patch(&mut img, x, y);
+            let d = search_image(&mut narrow(), &img.into(), &p, &props)
+                .unwrap()
+                .unwrap_or_else(|| panic!("{w}x{h}: found in the candidate's ROI"));
+            assert!(
+                (d.ellipse.u - (x + 3) as f64).abs() < 0.5
+                    && (d.ellipse.v - (y + 3) as f64).abs() < 0.5,
+                "{w}x{h}: in the image's pixels: {:?}",
+                d.ellipse
+            );
+        }
     }
 
     #[test]
