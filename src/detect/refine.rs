@@ -262,7 +262,7 @@ fn coloured(img: &RgbImage, pts: &[[f64; 2]], ch: usize, a: f64) -> bool {
 /// how many of them the bead sweep's points must reach: a ring of 24 beads or more puts one in
 /// every sector, legs or the body hide a few.
 const SECTORS: usize = 16;
-const MIN_SECTORS: usize = 10;
+const MIN_SECTORS: usize = 12;
 
 /// Whether `pts` reach at least [`MIN_SECTORS`] of the [`SECTORS`] sectors of `e`.
 fn around(e: &Ellipse, pts: &[[f64; 2]]) -> bool {
