@@ -106,19 +106,21 @@ pub fn ridge_points(
         samples: p.samples,
         inner: half,
         outer: half,
+        step: 0.5,
         ridge: true,
     };
     ridge_points_in(img, e, colour, p, sweep)
 }
 
 /// How the profiles of one pass are taken: at `samples` angles, each running from `inner`
-/// pixels inside the ellipse to `outer` outside; `ridge` asks for a peak that falls on both of
-/// its sides.
+/// pixels inside the ellipse to `outer` outside in steps of `step` px; `ridge` asks for a peak
+/// that falls on both of its sides.
 #[derive(Debug, Clone, Copy)]
 struct Sweep {
     samples: usize,
     inner: f64,
     outer: f64,
+    step: f64,
     ridge: bool,
 }
 
@@ -134,11 +136,11 @@ fn ridge_points_in(
         samples,
         inner,
         outer,
+        step,
         ridge,
     } = sweep;
     let ch = channel_index(colour);
     let (sp, cp) = e.phi.sin_cos();
-    let step = 0.5;
     let n_steps = ((inner + outer) / step).round() as usize + 1;
     let mut points = Vec::with_capacity(samples);
     let mut prof = vec![0.0; n_steps];
@@ -347,32 +349,47 @@ fn refine_with(
     let half = |e: &Ellipse| p.band_px.max(p.band_fraction * e.a);
     let wide = p.band_px.max(p.capture_fraction * e.a);
     let inner = wide.min(0.8 * e.b).max(1.0);
-    let sweep = |inner, outer, ridge| Sweep {
+    let sweep = |inner, outer, step, ridge| Sweep {
         samples,
         inner,
         outer,
+        step,
         ridge,
     };
+    // The bead sweep's wide pass in whole pixels and asking for ridges only: a bead is several
+    // pixels across, the narrow passes place it, and it costs about what the first sweep does.
+    let beads = samples > p.samples;
+    let wide_step = if beads { 1.0 } else { 0.5 };
     let (mut cur, _) = supported(&ridge_points_in(
         img,
         e,
         colour,
         p,
-        sweep(inner, wide, true),
+        sweep(inner, wide, wide_step, true),
     ))
     .or_else(|| {
-        supported(&ridge_points_in(
-            img,
-            e,
-            colour,
-            p,
-            sweep(inner, wide, false),
-        ))
+        (!beads)
+            .then(|| {
+                supported(&ridge_points_in(
+                    img,
+                    e,
+                    colour,
+                    p,
+                    sweep(inner, wide, 0.5, false),
+                ))
+            })
+            .flatten()
     })?;
     let mut support = Vec::new();
     for _ in 1..3 {
         let h = half(&cur);
-        let (fit, kept) = supported(&ridge_points_in(img, &cur, colour, p, sweep(h, h, true)))?;
+        let (fit, kept) = supported(&ridge_points_in(
+            img,
+            &cur,
+            colour,
+            p,
+            sweep(h, h, 0.5, true),
+        ))?;
         if residual_px(&fit, &kept) > p.max_residual_px {
             return None;
         }
@@ -384,7 +401,7 @@ fn refine_with(
     }
     // A finer sweep finds several points on every bright dot, so a few green lights in a row
     // would give it the support it asks for: the points must also reach around the ring.
-    if samples > p.samples && !around(&cur, &support) {
+    if beads && !around(&cur, &support) {
         return None;
     }
     let tol = p.agree_px.max(p.agree_fraction * e.a);
