@@ -283,6 +283,60 @@ fn around(e: &Ellipse, pts: &[[f64; 2]]) -> bool {
     hit.iter().filter(|&&h| h).count() >= MIN_SECTORS
 }
 
+/// The beads the bead sweep's ellipse must show along it, each a peak between two dips.
+const MIN_BEADS: usize = 10;
+/// Angles at which [`beads_along`] reads the ellipse.
+const BEAD_READS: usize = 720;
+
+/// Whether the LED channel along `e` (the best of 3 reads across it, 1 px apart) rises and falls
+/// at least [`MIN_BEADS`] times: above 60 % of its 10–90 % range, then back below 30 %, with that
+/// range at least `min_range` levels. Separate beads do; a continuous glow or a
+/// lit panel's edge does not.
+fn beads_along(img: &RgbImage, e: &Ellipse, ch: usize, min_range: f64) -> bool {
+    let (sp, cp) = e.phi.sin_cos();
+    let b = e.b.max(0.5);
+    let mut v: Vec<f64> = Vec::with_capacity(BEAD_READS);
+    for k in 0..BEAD_READS {
+        let t = std::f64::consts::TAU * k as f64 / BEAD_READS as f64;
+        let (st, ct) = t.sin_cos();
+        let (lx, ly) = (e.a * ct, b * st);
+        let (nlx, nly) = (ct / e.a, st / b);
+        let nn = (nlx * nlx + nly * nly).sqrt();
+        let (nx, ny) = ((cp * nlx - sp * nly) / nn, (sp * nlx + cp * nly) / nn);
+        let (px, py) = (e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly);
+        let best = [-1.0, 0.0, 1.0]
+            .iter()
+            .filter_map(|s| sample(img, ch, px + s * nx, py + s * ny))
+            .fold(f64::NEG_INFINITY, f64::max);
+        if best.is_finite() {
+            v.push(best);
+        }
+    }
+    if v.len() < BEAD_READS / 2 {
+        return false;
+    }
+    let mut sorted = v.clone();
+    sorted.sort_by(f64::total_cmp);
+    let (p10, p90) = (sorted[sorted.len() / 10], sorted[sorted.len() * 9 / 10]);
+    let range = p90 - p10;
+    if range < min_range {
+        return false;
+    }
+    let (hi, lo) = (p10 + 0.6 * range, p10 + 0.3 * range);
+    // Start below, where the ring dips, so that a bead across angle 0 counts once.
+    let start = v.iter().position(|&x| x < lo).unwrap_or(0);
+    let (mut up, mut peaks) = (false, 0);
+    for &x in v[start..].iter().chain(&v[..start]) {
+        if !up && x > hi {
+            up = true;
+            peaks += 1;
+        } else if up && x < lo {
+            up = false;
+        }
+    }
+    peaks >= MIN_BEADS
+}
+
 /// How far, as a fraction of its prominence, a profile's peak must stand above its lower side.
 const RIDGE_DROP: f64 = 0.25;
 
@@ -400,8 +454,12 @@ fn refine_with(
         return None;
     }
     // A finer sweep finds several points on every bright dot, so a few green lights in a row
-    // would give it the support it asks for: the points must also reach around the ring.
-    if beads && !around(&cur, &support) {
+    // would give it the support it asks for: the points must also reach around the ring, and
+    // what it fitted must be beads (the edge of a lit green panel is a ridge too).
+    if beads
+        && !(around(&cur, &support)
+            && beads_along(img, &cur, channel_index(colour), 0.5 * p.min_prominence))
+    {
         return None;
     }
     let tol = p.agree_px.max(p.agree_fraction * e.a);
@@ -544,6 +602,24 @@ pub(crate) mod tests {
         assert!(refine_ellipse(&arc, &guess, LedColour::Green, &RefineParams::default()).is_none());
         let whole = beads_in(&truth, 448, 1, 48, 1.6, 1.0);
         assert_refines_in(&whole, truth, guess, 0.3, 0.3);
+    }
+
+    /// Along the true ellipse, 24 separate beads are counted as beads; 400 of them, which merge
+    /// into one glowing line, and a blank wall are not.
+    #[test]
+    fn beads_along_counts_separate_beads_only() {
+        let truth = Ellipse::normalised(224.3, 230.6, 120.4, 88.2, 0.3);
+        let min_range = 0.5 * RefineParams::default().min_prominence;
+        assert!(beads_along(
+            &beads_in(&truth, 448, 1, 24, 1.0, 1.0),
+            &truth,
+            1,
+            min_range
+        ));
+        let line = beads_in(&truth, 448, 1, 400, 1.6, 1.0);
+        assert!(!beads_along(&line, &truth, 1, min_range));
+        let blank = RgbImage::from_pixel(448, 448, image::Rgb([40, 45, 50]));
+        assert!(!beads_along(&blank, &truth, 1, min_range));
     }
 
     #[test]
