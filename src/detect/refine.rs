@@ -94,22 +94,19 @@ fn sample(img: &RgbImage, ch: usize, x: f64, y: f64) -> Option<f64> {
     )
 }
 
-/// The centre-line points of the ring near `e`, one per angle where the LEDs show.
-pub fn ridge_points(
-    img: &RgbImage,
-    e: &Ellipse,
-    colour: LedColour,
-    p: &RefineParams,
-) -> Vec<[f64; 2]> {
-    let half = p.band_px.max(p.band_fraction * e.a);
-    let sweep = Sweep {
-        samples: p.samples,
-        inner: half,
-        outer: half,
-        step: 0.5,
-        ridge: true,
-    };
-    ridge_points_in(img, e, colour, p, sweep)
+/// The point of `e` at parametric angle `t` and the unit normal there: (cos t / a, sin t / b)
+/// rotated by φ (`b` at least 0.5 px, so a flat ellipse keeps a normal).
+fn point_and_normal(e: &Ellipse, t: f64) -> ([f64; 2], [f64; 2]) {
+    let (sp, cp) = e.phi.sin_cos();
+    let b = e.b.max(0.5);
+    let (st, ct) = t.sin_cos();
+    let (lx, ly) = (e.a * ct, b * st);
+    let (nlx, nly) = (ct / e.a, st / b);
+    let nn = (nlx * nlx + nly * nly).sqrt();
+    (
+        [e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly],
+        [(cp * nlx - sp * nly) / nn, (sp * nlx + cp * nly) / nn],
+    )
 }
 
 /// How the profiles of one pass are taken: at `samples` angles, each running from `inner`
@@ -124,7 +121,7 @@ struct Sweep {
     ridge: bool,
 }
 
-/// As [`ridge_points`], with the profiles of `sweep`.
+/// The centre-line points of the ring near `e`, one per angle of `sweep` where the LEDs show.
 fn ridge_points_in(
     img: &RgbImage,
     e: &Ellipse,
@@ -140,21 +137,12 @@ fn ridge_points_in(
         ridge,
     } = sweep;
     let ch = channel_index(colour);
-    let (sp, cp) = e.phi.sin_cos();
     let n_steps = ((inner + outer) / step).round() as usize + 1;
     let mut points = Vec::with_capacity(samples);
     let mut prof = vec![0.0; n_steps];
-    let b = e.b.max(0.5);
     for k in 0..samples {
         let t = std::f64::consts::TAU * k as f64 / samples as f64;
-        let (st, ct) = t.sin_cos();
-        let (lx, ly) = (e.a * ct, b * st);
-        let px = e.u + cp * lx - sp * ly;
-        let py = e.v + sp * lx + cp * ly;
-        // The normal of the ellipse at this point, (cos t / a, sin t / b) rotated by φ.
-        let (nlx, nly) = (ct / e.a, st / b);
-        let nn = (nlx * nlx + nly * nly).sqrt();
-        let (nx, ny) = ((cp * nlx - sp * nly) / nn, (sp * nlx + cp * nly) / nn);
+        let ([px, py], [nx, ny]) = point_and_normal(e, t);
         let mut ok = true;
         for (i, v) in prof.iter_mut().enumerate() {
             let s = -inner + i as f64 * step;
@@ -293,17 +281,10 @@ const BEAD_READS: usize = 720;
 /// range at least `min_range` levels. Separate beads do; a continuous glow or a
 /// lit panel's edge does not.
 fn beads_along(img: &RgbImage, e: &Ellipse, ch: usize, min_range: f64) -> bool {
-    let (sp, cp) = e.phi.sin_cos();
-    let b = e.b.max(0.5);
     let mut v: Vec<f64> = Vec::with_capacity(BEAD_READS);
     for k in 0..BEAD_READS {
         let t = std::f64::consts::TAU * k as f64 / BEAD_READS as f64;
-        let (st, ct) = t.sin_cos();
-        let (lx, ly) = (e.a * ct, b * st);
-        let (nlx, nly) = (ct / e.a, st / b);
-        let nn = (nlx * nlx + nly * nly).sqrt();
-        let (nx, ny) = ((cp * nlx - sp * nly) / nn, (sp * nlx + cp * nly) / nn);
-        let (px, py) = (e.u + cp * lx - sp * ly, e.v + sp * lx + cp * ly);
+        let ([px, py], [nx, ny]) = point_and_normal(e, t);
         let best = [-1.0, 0.0, 1.0]
             .iter()
             .filter_map(|s| sample(img, ch, px + s * nx, py + s * ny))
@@ -379,9 +360,11 @@ pub fn refine_ellipse(
         return None;
     }
     refine_with(img, e, colour, p, p.samples).or_else(|| {
-        (p.bead_samples > p.samples)
-            .then(|| refine_with(img, e, colour, p, p.bead_samples))
-            .flatten()
+        if p.bead_samples > p.samples {
+            refine_with(img, e, colour, p, p.bead_samples)
+        } else {
+            None
+        }
     })
 }
 
@@ -422,17 +405,16 @@ fn refine_with(
         sweep(inner, wide, wide_step, true),
     ))
     .or_else(|| {
-        (!beads)
-            .then(|| {
-                supported(&ridge_points_in(
-                    img,
-                    e,
-                    colour,
-                    p,
-                    sweep(inner, wide, 0.5, false),
-                ))
-            })
-            .flatten()
+        if beads {
+            return None;
+        }
+        supported(&ridge_points_in(
+            img,
+            e,
+            colour,
+            p,
+            sweep(inner, wide, 0.5, false),
+        ))
     })?;
     let mut support = Vec::new();
     for _ in 1..3 {
@@ -450,16 +432,14 @@ fn refine_with(
         cur = fit;
         support = kept;
     }
-    if !coloured(img, &support, channel_index(colour), cur.a) {
+    let ch = channel_index(colour);
+    if !coloured(img, &support, ch, cur.a) {
         return None;
     }
     // A finer sweep finds several points on every bright dot, so a few green lights in a row
     // would give it the support it asks for: the points must also reach around the ring, and
     // what it fitted must be beads (the edge of a lit green panel is a ridge too).
-    if beads
-        && !(around(&cur, &support)
-            && beads_along(img, &cur, channel_index(colour), 0.5 * p.min_prominence))
-    {
+    if beads && !(around(&cur, &support) && beads_along(img, &cur, ch, 0.5 * p.min_prominence)) {
         return None;
     }
     let tol = p.agree_px.max(p.agree_fraction * e.a);

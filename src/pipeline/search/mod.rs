@@ -26,36 +26,49 @@ pub fn search_image(
 ) -> Result<Option<Detection>, ControlError> {
     let (w, h) = image.dimensions();
     let c = Controller::new(*p, ZoomTable::paper(), w, h)?;
-    let candidates: Vec<Roi> = proposals::led_blobs(image, props)
-        .iter()
-        .take(IMAGE_PROPOSALS)
-        .filter_map(|q| c.look_around(q.u, q.v, q.radius_px))
-        .collect();
+    let candidates = || -> Vec<Roi> {
+        proposals::led_blobs(image, props)
+            .iter()
+            .take(IMAGE_PROPOSALS)
+            .filter_map(|q| c.look_around(q.u, q.v, q.radius_px))
+            .collect()
+    };
     if w <= p.roi_px && h <= p.roi_px {
-        return Ok(detect_in_one_roi(det, image, &c, &candidates));
+        return Ok(detect_in_one_roi(det, image, &c, candidates));
     }
     let windows = sliding_windows(w, h, p.roi_px, p.window_overlap_px);
-    if let Some(d) = search_budgeted(det, image, &candidates, &windows, &c, None).detection {
+    if let Some(d) = search_budgeted(det, image, &candidates(), &windows, &c, None).detection {
         return Ok(Some(d));
     }
     let confirms = (det.confirms(), det.unconfirmed_threshold());
-    let keep = |d: &Detection| kept(d, true, confirms, &c, None);
-    let Some(roi) = det.propose(&image.rgb()).and_then(|d| c.look_at(&d)) else {
-        return Ok(None);
-    };
-    Ok(best_in_rois(det, image, &[roi], &keep))
+    Ok(look_where_proposed(det, image, &c, &|d| {
+        kept(d, true, confirms, &c, None)
+    }))
+}
+
+/// The look where the detector's [`Detector::propose`] over the whole frame points (in RGB:
+/// only when nothing else found the marker), the answer kept when `keep` accepts it.
+fn look_where_proposed(
+    det: &mut dyn Detector,
+    image: &Pixels,
+    c: &Controller,
+    keep: &dyn Fn(&Detection) -> bool,
+) -> Option<Detection> {
+    let roi = c.look_at(&det.propose(&image.rgb())?)?;
+    best_in_rois(det, image, &[roi], keep)
 }
 
 /// An image of one ROI, looked at as the tracking would look next: when the detector's answer
 /// is a ring small enough that the tracking ROI for it ([`Controller::look_at`]) is under two
 /// thirds of the image, the detector looks again in that ROI, where the ring is larger in the
 /// network's input, and that answer is kept when it counts ([`kept`] with no pose: no track
-/// vouches here, so an answer no LED pixels confirm needs a sure network).
+/// vouches here, so an answer no LED pixels confirm needs a sure network). When neither look
+/// counts, the ROIs of the LED-colour `candidates` (found only then).
 fn detect_in_one_roi(
     det: &mut dyn Detector,
     image: &Pixels,
     c: &Controller,
-    candidates: &[Roi],
+    candidates: impl FnOnce() -> Vec<Roi>,
 ) -> Option<Detection> {
     let (w, h) = image.dimensions();
     let confirms = (det.confirms(), det.unconfirmed_threshold());
@@ -68,7 +81,7 @@ fn detect_in_one_roi(
         .and_then(|r| best_in_rois(det, image, &[r], &keep));
     closer
         .or(first.filter(keep))
-        .or_else(|| best_in_rois(det, image, candidates, &keep))
+        .or_else(|| best_in_rois(det, image, &candidates(), &keep))
 }
 
 /// Runs the detector over each ROI and keeps the best-scoring answer, in frame pixels.
@@ -100,9 +113,8 @@ pub fn detect_with_second_look(
         if !searching {
             return None;
         }
-        // The whole frame in RGB: only here, and only in the full search (`search_budget = 0`).
-        let roi = controller.look_at(&det.propose(&image.rgb())?)?;
-        return best_in_rois(det, image, &[roi], &keep);
+        // Only in the full search (`search_budget = 0`).
+        return look_where_proposed(det, image, controller, &keep);
     };
     match controller.second_look(&first, rois) {
         Some(roi) => best_in_rois(det, image, &[roi], &keep).or(Some(first)),
