@@ -68,7 +68,7 @@ pub struct ControllerParams {
     /// something ring-like (a curved edge of foliage) drives the camera away from the marker.
     pub acquire_needs_fit: bool,
     /// While tracking, drop a CNN answer no LED pixels confirm when its size 2a is more than this
-    /// factor off the last detection's (scaled by the zoom since): the marker's range cannot
+    /// factor off the track's ([`Controller::expected_diameter`]): the marker's range cannot
     /// change that much between two frames, while the network's jump to a larger ring-like shape
     /// can. 0 turns the check off.
     pub track_size_jump: f64,
@@ -269,6 +269,16 @@ pub fn pan_tilt_rates(
     (rate(theta_p), rate(theta_t))
 }
 
+/// How far an answer no LED pixels confirm moves the tracked size towards its own, in log size
+/// (a confirmed answer moves it all the way). The network's own ellipse is right on most frames
+/// of a track, but when it jumps to a ring-like shape 1.8x the size (seen in the simulator's
+/// indoor square), taking that as the track's size made the size check
+/// ([`ControllerParams::track_size_jump`]) drop the right answers after it and lose the track;
+/// at a quarter, one wrong answer moves the expected size 16 % and a run of right ones brings it
+/// back, while a ring that truly grows or shrinks with no confirmation is still followed (a
+/// quarter of the way per frame, well over any range change at 12.5 fps).
+const UNCONFIRMED_SIZE_WEIGHT: f64 = 0.25;
+
 /// The controller's state across frames.
 pub struct Controller {
     params: ControllerParams,
@@ -281,7 +291,9 @@ pub struct Controller {
     /// The marker's smoothed angular velocity (azimuth, elevation rates, rad/s) while tracked: an
     /// exponential average of successive sightings, so no history is kept.
     velocity: Option<(f64, f64)>,
-    /// The last detection's diameter 2a (pixels) and the horizontal field of view it was seen at.
+    /// The tracked diameter 2a (pixels) and the horizontal field of view it was seen at: a
+    /// confirmed answer's own, moved only part of the way by an answer no LED pixels confirm
+    /// ([`UNCONFIRMED_SIZE_WEIGHT`]).
     last_size: Option<(f64, f64)>,
     /// Shortest time between two motion commands reaching the camera (0: every frame).
     command_period_s: f64,
@@ -358,8 +370,9 @@ impl Controller {
         Some(az_el_to_direction(az + w_az * dt, el))
     }
 
-    /// While tracking, the diameter 2a the marker should show at `pose`: the last detection's,
-    /// scaled by the zoom since (the range changes little between frames).
+    /// While tracking, the diameter 2a the marker should show at `pose`: the tracked size (the
+    /// last confirmed answer's, moved partly by unconfirmed ones since), scaled by the zoom since
+    /// (the range changes little between frames).
     pub fn expected_diameter(&self, pose: &PtzPose) -> Option<f64> {
         if self.mode != Mode::Track {
             return None;
@@ -531,7 +544,13 @@ impl Controller {
             Some(det) => {
                 let e = det.ellipse;
                 let dir = view.pixel_ray(e.u, e.v);
-                self.last_size = Some((e.diameter(), view.hfov));
+                let size = match self.expected_diameter(pose) {
+                    Some(now) if !det.confirmed() => {
+                        now * (e.diameter() / now).powf(UNCONFIRMED_SIZE_WEIGHT)
+                    }
+                    _ => e.diameter(),
+                };
+                self.last_size = Some((size, view.hfov));
                 self.track_velocity(dir, t);
                 self.last_seen = Some((dir, t));
                 if self.mode == Mode::Search {
@@ -634,7 +653,7 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::types::Ellipse;
+    use crate::types::{Ellipse, Provenance};
 
     fn det(u: f64, v: f64, a: f64) -> Detection {
         Detection::fitted(
@@ -958,5 +977,37 @@ mod tests {
         assert!(c
             .second_look(&det(960.0, 540.0, 16.0), &windows[..1])
             .is_none());
+    }
+
+    /// The tracked size follows a confirmed answer at once and an unconfirmed one only partly: one
+    /// wrong network answer 1.5x the size does not make the size check drop the right ones after
+    /// it, while a run of them at a steady new size is followed.
+    #[test]
+    fn an_unconfirmed_answer_moves_the_tracked_size_only_partly() {
+        let unconfirmed = |a| Detection {
+            provenance: Provenance::Network,
+            ..det(960.0, 540.0, a)
+        };
+        let z = pose(0);
+        let mut c = ctl();
+        c.update(0.0, Some(&det(960.0, 540.0, 30.0)), &z, 0.08);
+        assert!((c.expected_diameter(&z).unwrap() - 60.0).abs() < 1e-9);
+        c.update(0.08, Some(&unconfirmed(45.0)), &z, 0.08);
+        let e = c.expected_diameter(&z).unwrap();
+        let want = 60.0 * 1.5f64.powf(UNCONFIRMED_SIZE_WEIGHT);
+        assert!((e - want).abs() < 1e-9, "expected {e}, want {want}");
+        // The right size again (range a little longer): within track_size_jump of the track's,
+        // which it would not be of the wrong answer's 90 px.
+        assert!(54.0 * c.params().track_size_jump < 90.0);
+        assert!(c.size_plausible(54.0, &z));
+        // Ten unconfirmed answers of 90 px: the track follows to within 5 %.
+        for i in 0..10 {
+            c.update(0.16 + 0.08 * i as f64, Some(&unconfirmed(45.0)), &z, 0.08);
+        }
+        let e = c.expected_diameter(&z).unwrap();
+        assert!((e / 90.0 - 1.0).abs() < 0.05, "expected {e}");
+        // A confirmed answer sets it outright.
+        c.update(1.0, Some(&det(960.0, 540.0, 25.0)), &z, 0.08);
+        assert!((c.expected_diameter(&z).unwrap() - 50.0).abs() < 1e-9);
     }
 }
