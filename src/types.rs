@@ -126,7 +126,7 @@ impl Detection {
     /// network ellipse when refined or assisted, none for a fit.
     pub fn network_answer(&self) -> Option<Detection> {
         match self.provenance {
-            Provenance::Fit => None,
+            Provenance::Fit | Provenance::Beads => None,
             Provenance::Network => Some(*self),
             Provenance::Refined(n) | Provenance::Assisted(n) => Some(Detection {
                 ellipse: n.ellipse,
@@ -151,17 +151,21 @@ pub enum Provenance {
     Assisted(NetworkEllipse),
     /// The network's own ellipse: no LED pixel confirms it.
     Network,
+    /// Neither the network's ellipse nor the assist took: the ellipse through the ROI's separate
+    /// bead spots, refined on the LED pixels (the CNN detector's last try, no network answer kept).
+    Beads,
 }
 
 impl Provenance {
     /// The name reports and `ptzloc detect --json` use ("stage"): `refined`, `assisted`, `cnn`,
-    /// or none for a fit.
+    /// `beads`, or none for a fit.
     pub fn stage_name(&self) -> Option<&'static str> {
         match self {
             Provenance::Fit => None,
             Provenance::Refined(_) => Some("refined"),
             Provenance::Assisted(_) => Some("assisted"),
             Provenance::Network => Some("cnn"),
+            Provenance::Beads => Some("beads"),
         }
     }
 }

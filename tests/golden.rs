@@ -209,7 +209,7 @@ fn a_flat_far_ring_in_a_whole_frame_is_found_through_the_proposal() {
     assert_eq!(d["present"], true, "{d}");
     // A whole frame is searched, and a search takes only what the LED pixels confirm.
     assert!(
-        matches!(d["stage"].as_str(), Some("refined" | "assisted")),
+        matches!(d["stage"].as_str(), Some("refined" | "assisted" | "beads")),
         "stage: {d}"
     );
     let (du, dv, da) = (f(&d, "u"), f(&d, "v"), f(&d, "a"));

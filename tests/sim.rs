@@ -73,7 +73,10 @@ fn a_short_s_path_run_with_the_cnn_localises() {
     assert!(d.rate.unwrap() >= 0.95, "{d:?}");
     assert_eq!(d.false_detections, 0, "{d:?}");
     let st = d.stages.as_ref().expect("the CNN reports its stages");
-    assert_eq!(st.refined + st.assisted + st.cnn_only, d.frames_detected);
+    assert_eq!(
+        st.refined + st.assisted + st.cnn_only + st.beads,
+        d.frames_detected
+    );
     assert!(st.refined > 0 && st.assisted > 0, "{st:?}");
     assert!(4 * st.cnn_only < d.frames_detected, "{st:?}");
 }

@@ -8,8 +8,8 @@ centre and |a| errors, the range from Eq. (4) with the detected a, and the whole
 
 A ring is *found* when `detect` calls it present with the centre within max(2 px, a/4) of the
 truth and a within 25 % of it; *confirmed* counts only the answers the LED pixels confirmed (the
-CNN's `stage` refined or assisted; the traditional fit is its own confirmation). A ring-free image
-is *false* when `detect` calls a ring present there. In a full frame, a *false lock* is a confirmed
+CNN's `stage` refined, assisted or beads; the traditional fit is its own confirmation). A
+ring-free image is *false* when `detect` calls a ring present there. In a full frame, a *false lock* is a confirmed
 answer on a ring-free frame or one that is not the ring.
 """
 from __future__ import annotations
@@ -40,7 +40,7 @@ def run_detect(ptzloc, files, detector, extra):
 def judge(row, ans, detector):
     """found, confirmed, centre error (px), |a| error (relative), range error (relative)."""
     present = bool(ans.get("present"))
-    confirmed = present and (detector == "traditional" or ans.get("stage") in ("refined", "assisted"))
+    confirmed = present and (detector == "traditional" or ans.get("stage") in ("refined", "assisted", "beads"))
     if not row["present"]:
         return {"said": present, "confirmed": confirmed}
     if not present:

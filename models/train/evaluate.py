@@ -115,7 +115,7 @@ def evaluate_ptzloc(data_dir: Path, onnx_files: list[Path], ptzloc: Path, limit:
                 # What a search may lock on: only an ellipse the LED pixels confirm (refined or
                 # assisted), as `[controller] acquire_needs_fit` asks. Only the presence changes;
                 # the ellipses, and so the medians, are the shipped run's.
-                ok = torch.tensor([o["present"] and o.get("stage") in ("refined", "assisted") for o in out])
+                ok = torch.tensor([o["present"] and o.get("stage") in ("refined", "assisted", "beads") for o in out])
                 conf = pred.clone()
                 conf[~ok, 0] = -1.0
                 m = metrics(conf, target)

@@ -58,6 +58,10 @@ pub(crate) struct CnnArgs {
     /// fit of the same ROI.
     #[arg(long)]
     no_assist: bool,
+    /// Where neither the CNN's ellipse nor the assist takes, do not look for a ring of separate
+    /// bead spots in the ROI.
+    #[arg(long)]
+    no_beads: bool,
     /// The LEDs' colour; red or blue is swapped into the green channel the network was trained on.
     #[arg(long, value_enum, value_name = "COLOUR")]
     led_colour: Option<LedColourArg>,
@@ -85,6 +89,9 @@ impl CnnArgs {
         }
         if self.no_assist {
             p.assist = false;
+        }
+        if self.no_beads {
+            p.beads = false;
         }
         if let Some(t) = self.unconfirmed_threshold {
             p.unconfirmed_threshold = t;

@@ -6,6 +6,7 @@
 //! ROI side, u right, v down, φ from +u towards +v. Red or blue LEDs are swapped into the green
 //! channel before inference (§III-C), since the network was trained on green rings.
 
+use super::beads::confirmed_bead_ring;
 use super::refine::{refine_ellipse, RefineParams};
 use super::traditional::{TraditionalDetector, TraditionalParams};
 use super::{DetectError, Detector};
@@ -79,6 +80,10 @@ pub struct CnnParams {
     /// Agreement gate of the assist: centre within this fraction of the CNN's a, and a and b
     /// within it too.
     pub assist_agree_fraction: f64,
+    /// With `refine`: where neither the network's ellipse nor the assist takes, look for a ring of
+    /// separate bead spots in the ROI and keep it when the refinement confirms it on the LED
+    /// pixels (ours, [`beads`](super::beads)): close rings and dim ones the network misses.
+    pub beads: bool,
     /// The traditional detector's settings for the assist: `[detect.traditional]`, set by whoever
     /// builds the detector from a configuration (not a key of its own).
     #[serde(skip)]
@@ -106,6 +111,7 @@ impl Default for CnnParams {
             refine_params: RefineParams::default(),
             assist: true,
             assist_agree_fraction: 0.3,
+            beads: true,
             assist_params: TraditionalParams::default(),
             cnn_size_sigma_rel: 0.08,
             cnn_centre_sigma_px: 6.0,
@@ -460,17 +466,9 @@ fn square(img: &RgbImage) -> std::borrow::Cow<'_, RgbImage> {
     std::borrow::Cow::Owned(out)
 }
 
-impl Detector for CnnDetector {
-    fn name(&self) -> &'static str {
-        "cnn"
-    }
-
-    fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
-        let sq = square(roi);
-        let (p, e) = self.infer(&sq).ok()?;
-        if p < self.params.presence_threshold {
-            return None;
-        }
+impl CnnDetector {
+    /// The network's answer `(p, e)` checked on the LED pixels: refined, assisted, or its own.
+    fn checked_answer(&mut self, roi: &RgbImage, p: f64, e: Ellipse) -> Detection {
         let network = NetworkEllipse {
             ellipse: e,
             size_sigma_rel: self.params.cnn_size_sigma_rel,
@@ -499,13 +497,44 @@ impl Detector for CnnDetector {
                 ),
             },
         };
-        Some(Detection {
+        Detection {
             ellipse,
             score: p,
             size_sigma_rel,
             centre_sigma_px,
             provenance,
+        }
+    }
+
+    /// The last try: a ring of separate bead spots, confirmed by the refinement.
+    fn bead_ring(&self, roi: &RgbImage, p: f64) -> Option<Detection> {
+        if !(self.params.beads && self.params.refine) {
+            return None;
+        }
+        let ellipse = confirmed_bead_ring(roi, self.params.led_colour, &self.params.refine_params)?;
+        Some(Detection {
+            ellipse,
+            score: p,
+            size_sigma_rel: 0.0,
+            centre_sigma_px: 0.0,
+            provenance: Provenance::Beads,
         })
+    }
+}
+
+impl Detector for CnnDetector {
+    fn name(&self) -> &'static str {
+        "cnn"
+    }
+
+    fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
+        let sq = square(roi);
+        let (p, e) = self.infer(&sq).ok()?;
+        let answer = (p >= self.params.presence_threshold).then(|| self.checked_answer(roi, p, e));
+        match answer {
+            Some(d) if d.confirmed() => Some(d),
+            unconfirmed => self.bead_ring(roi, p).or(unconfirmed),
+        }
     }
 
     fn confirms(&self) -> bool {

@@ -1,5 +1,6 @@
 //! Marker detection (§III-D): an ellipse (u, v, a, b, φ) and a presence score from an ROI.
 
+pub mod beads;
 pub mod cnn;
 pub mod ellipse_fit;
 pub mod refine;

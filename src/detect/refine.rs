@@ -75,23 +75,25 @@ fn sample(img: &RgbImage, ch: usize, x: f64, y: f64) -> Option<f64> {
     }
     let (x0, y0) = (fx.floor() as u32, fy.floor() as u32);
     let (kx, ky) = (fx - x0 as f64, fy - y0 as f64);
-    let p = |xx: u32, yy: u32| {
-        let px = img.get_pixel(xx, yy).0;
-        // The LED's own channel, less the brighter of the others: saturated white cores and a
-        // white wall both score low on the excess, so use the channel itself but damp greys.
-        let own = px[ch] as f64;
-        let other = px
-            .iter()
-            .enumerate()
-            .filter(|(i, _)| *i != ch)
-            .map(|(_, &v)| v as f64)
-            .fold(0.0, f64::max);
-        own - 0.5 * (other - own).max(0.0) - 0.25 * other.min(own)
-    };
+    let p = |xx: u32, yy: u32| level_of(img.get_pixel(xx, yy).0, ch);
     Some(
         (1.0 - ky) * ((1.0 - kx) * p(x0, y0) + kx * p(x0 + 1, y0))
             + ky * ((1.0 - kx) * p(x0, y0 + 1) + kx * p(x0 + 1, y0 + 1)),
     )
+}
+
+/// How strongly one pixel shows an LED of channel `ch`: the LED's own channel, less the brighter
+/// of the others: saturated white cores and a white wall both score low on the excess, so use the
+/// channel itself but damp greys.
+fn level_of(px: [u8; 3], ch: usize) -> f64 {
+    let other = px[(ch + 1) % 3].max(px[(ch + 2) % 3]);
+    led_level4(px[ch] as i32, other as i32) as f64 / 4.0
+}
+
+/// Four times [`level_of`], of a pixel whose LED channel is `own` and whose brighter other channel
+/// is `other`: own − ½·max(other − own, 0) − ¼·min(other, own), exact in integers.
+pub(crate) fn led_level4(own: i32, other: i32) -> i32 {
+    4 * own - 2 * (other - own).max(0) - other.min(own)
 }
 
 /// The point of `e` at parametric angle `t` and the unit normal there: (cos t / a, sin t / b)
@@ -256,6 +258,11 @@ const MIN_SECTORS: usize = 12;
 
 /// Whether `pts` reach at least [`MIN_SECTORS`] of the [`SECTORS`] sectors of `e`.
 fn around(e: &Ellipse, pts: &[[f64; 2]]) -> bool {
+    sectors_reached(e, pts) >= MIN_SECTORS
+}
+
+/// How many of the [`SECTORS`] sectors of `e` the points `pts` reach.
+pub(crate) fn sectors_reached(e: &Ellipse, pts: &[[f64; 2]]) -> usize {
     let (sp, cp) = e.phi.sin_cos();
     let mut hit = [false; SECTORS];
     for q in pts {
@@ -268,7 +275,7 @@ fn around(e: &Ellipse, pts: &[[f64; 2]]) -> bool {
         let k = ((t / std::f64::consts::TAU * SECTORS as f64) as usize).min(SECTORS - 1);
         hit[k] = true;
     }
-    hit.iter().filter(|&&h| h).count() >= MIN_SECTORS
+    hit.iter().filter(|&&h| h).count()
 }
 
 /// The beads the bead sweep's ellipse must show along it, each a peak between two dips.
@@ -316,6 +323,17 @@ fn beads_along(img: &RgbImage, e: &Ellipse, ch: usize, min_range: f64) -> bool {
         }
     }
     peaks >= MIN_BEADS
+}
+
+/// Whether the LED channel along `e` shows separate beads ([`beads_along`] with the bead
+/// sweep's range).
+pub(crate) fn shows_beads(
+    img: &RgbImage,
+    e: &Ellipse,
+    colour: LedColour,
+    p: &RefineParams,
+) -> bool {
+    beads_along(img, e, channel_index(colour), 0.5 * p.min_prominence)
 }
 
 /// How far, as a fraction of its prominence, a profile's peak must stand above its lower side.
@@ -439,7 +457,7 @@ fn refine_with(
     // A finer sweep finds several points on every bright dot, so a few green lights in a row
     // would give it the support it asks for: the points must also reach around the ring, and
     // what it fitted must be beads (the edge of a lit green panel is a ridge too).
-    if beads && !(around(&cur, &support) && beads_along(img, &cur, ch, 0.5 * p.min_prominence)) {
+    if beads && !(around(&cur, &support) && shows_beads(img, &cur, colour, p)) {
         return None;
     }
     let tol = p.agree_px.max(p.agree_fraction * e.a);

@@ -42,6 +42,8 @@ pub struct StageCounts {
     pub refined: usize,
     pub assisted: usize,
     pub cnn_only: usize,
+    /// The ring's separate beads, where the network's answer did not take.
+    pub beads: usize,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -163,6 +165,7 @@ fn detection_report(
                             Provenance::Refined(_) => stages.refined += 1,
                             Provenance::Assisted(_) => stages.assisted += 1,
                             Provenance::Network => stages.cnn_only += 1,
+                            Provenance::Beads => stages.beads += 1,
                             Provenance::Fit => {}
                         }
                     }
@@ -370,8 +373,8 @@ impl Report {
         if let Some(c) = &d.stages {
             let _ = writeln!(
                 s,
-                "  ellipse from: refinement {}, traditional fit agreeing with the CNN {}, CNN alone {}",
-                c.refined, c.assisted, c.cnn_only
+                "  ellipse from: refinement {}, traditional fit agreeing with the CNN {}, CNN alone {}, separate beads {}",
+                c.refined, c.assisted, c.cnn_only, c.beads
             );
         }
         if let Some(d) = &self.shadow_detection {

@@ -50,7 +50,7 @@ fn stage_of(d: &Detection) -> Option<Stage> {
         Provenance::Refined(_) => Some(Stage::Refined),
         Provenance::Assisted(_) => Some(Stage::Assisted),
         Provenance::Network => Some(Stage::Cnn),
-        Provenance::Fit => None,
+        Provenance::Fit | Provenance::Beads => None,
     }
 }
 
