@@ -151,8 +151,9 @@ pub enum Provenance {
     Assisted(NetworkEllipse),
     /// The network's own ellipse: no LED pixel confirms it.
     Network,
-    /// Neither the network's ellipse nor the assist took: the ellipse through the ROI's separate
-    /// bead spots, refined on the LED pixels (the CNN detector's last try, no network answer kept).
+    /// The network called a ring present, but neither its ellipse nor the assist took: the
+    /// ellipse through the ROI's separate bead spots, confirmed (the CNN detector's last try; the
+    /// network's ellipse is not kept).
     Beads,
 }
 

@@ -58,8 +58,8 @@ pub(crate) struct CnnArgs {
     /// fit of the same ROI.
     #[arg(long)]
     no_assist: bool,
-    /// Where neither the CNN's ellipse nor the assist takes, do not look for a ring of separate
-    /// bead spots in the ROI.
+    /// Where the CNN sees a ring but neither its ellipse nor the assist takes, do not look for a
+    /// ring of separate bead spots in the ROI.
     #[arg(long)]
     no_beads: bool,
     /// The LEDs' colour; red or blue is swapped into the green channel the network was trained on.

@@ -9,7 +9,8 @@
 //! when the refinement ([`refine_ellipse`]) confirms it on the LED pixels with every gate it has,
 //! or when its spots are evenly spaced around it as a ring's beads are (not in one line); and in
 //! either case the LED channel along it must rise and fall bead by bead.
-//! [`confirmed_bead_ring`] is the CNN detector's last try in an ROI (`[detect.cnn] beads`).
+//! [`confirmed_bead_ring`] is the CNN detector's last try in an ROI where the network calls a ring
+//! present but its ellipse is not confirmed (`[detect.cnn] beads`).
 
 use super::cnn::LedColour;
 use super::ellipse_fit::fit_ellipse_direct;
@@ -55,24 +56,35 @@ struct Sums {
 }
 
 impl Sums {
-    fn of(map: &[i32], w: usize, h: usize) -> Self {
-        let mut sat = vec![0i64; (w + 1) * (h + 1)];
-        for y in 0..h {
-            let mut row = 0i64;
-            for x in 0..w {
-                row += map[y * w + x] as i64;
-                sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + row;
+    /// The tables of the two maps `f` gives of each RGB pixel of `raw` (`w × h`, row-major).
+    fn two(raw: &[u8], w: usize, h: usize, f: impl Fn(&[u8]) -> (i32, i32)) -> (Self, Self) {
+        let w1 = w + 1;
+        let (mut sa, mut sb) = (vec![0i64; w1 * (h + 1)], vec![0i64; w1 * (h + 1)]);
+        for (y, src) in raw.chunks_exact(3 * w).enumerate() {
+            let (done_a, rest_a) = sa.split_at_mut((y + 1) * w1);
+            let (done_b, rest_b) = sb.split_at_mut((y + 1) * w1);
+            let (up_a, up_b) = (&done_a[y * w1 + 1..], &done_b[y * w1 + 1..]);
+            let (out_a, out_b) = (&mut rest_a[1..w1], &mut rest_b[1..w1]);
+            let (mut ra, mut rb) = (0i64, 0i64);
+            for (x, p) in src.chunks_exact(3).enumerate() {
+                let (va, vb) = f(p);
+                ra += va as i64;
+                rb += vb as i64;
+                out_a[x] = up_a[x] + ra;
+                out_b[x] = up_b[x] + rb;
             }
         }
-        Sums { w, sat }
+        (Sums { w, sat: sa }, Sums { w, sat: sb })
     }
 
-    /// The two rows of the table that bound boxes of half-width `r` about row `y`.
-    fn rows(&self, y: usize, r: usize) -> Rows<'_> {
+    /// Into `out` (w + 1 long), the sums of each column of the table over rows y − r to y + r:
+    /// the box sum about (x, y) is then `out[x + r + 1] − out[x − r]`.
+    fn band(&self, y: usize, r: usize, out: &mut [i64]) {
         let w1 = self.w + 1;
-        Rows {
-            top: &self.sat[(y - r) * w1..(y - r + 1) * w1],
-            bottom: &self.sat[(y + r + 1) * w1..(y + r + 2) * w1],
+        let top = &self.sat[(y - r) * w1..(y - r + 1) * w1];
+        let bottom = &self.sat[(y + r + 1) * w1..(y + r + 2) * w1];
+        for ((o, b), t) in out.iter_mut().zip(bottom).zip(top) {
+            *o = b - t;
         }
     }
 
@@ -81,19 +93,6 @@ impl Sums {
         let (w1, sat) = (self.w + 1, &self.sat);
         let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
         sat[y1 * w1 + x1] - sat[y0 * w1 + x1] - sat[y1 * w1 + x0] + sat[y0 * w1 + x0]
-    }
-}
-
-/// Two rows of a summed-area table: box sums along one image row.
-struct Rows<'a> {
-    top: &'a [i64],
-    bottom: &'a [i64],
-}
-
-impl Rows<'_> {
-    fn sum(&self, x: usize, r: usize) -> i64 {
-        let (x0, x1) = (x - r, x + r + 1);
-        self.bottom[x1] - self.top[x1] - self.bottom[x0] + self.top[x0]
     }
 }
 
@@ -111,18 +110,15 @@ pub fn spots(img: &RgbImage, colour: LedColour) -> Vec<[f64; 2]> {
     if w < 2 * OUTER + 3 || h < 2 * OUTER + 3 {
         return Vec::new();
     }
-    // Integer maps and summed-area tables: the refinement's level ×4 and the LED colour's excess
-    // over the brighter other channel.
+    // Summed-area tables of the refinement's level ×4 and of the LED colour's excess over the
+    // brighter other channel, in one pass over the pixels.
     let ch = colour_channel(colour);
     let (o1, o2) = ((ch + 1) % 3, (ch + 2) % 3);
-    let mut level4 = Vec::with_capacity(w * h);
-    let mut excess = Vec::with_capacity(w * h);
-    for p in img.as_raw().chunks_exact(3) {
+    let level4 = |p: &[u8]| led_level4(p[ch] as i32, p[o1].max(p[o2]) as i32);
+    let (level_sums, excess_sums) = Sums::two(img.as_raw(), w, h, |p| {
         let (own, other) = (p[ch] as i32, p[o1].max(p[o2]) as i32);
-        level4.push(led_level4(own, other));
-        excess.push(own - other);
-    }
-    let (level_sums, excess_sums) = (Sums::of(&level4, w, h), Sums::of(&excess, w, h));
+        (led_level4(own, other), own - other)
+    });
     let (n_in, n_out) = (
         ((2 * INNER + 1).pow(2)) as f32,
         ((2 * OUTER + 1).pow(2)) as f32,
@@ -131,10 +127,17 @@ pub fn spots(img: &RgbImage, colour: LedColour) -> Vec<[f64; 2]> {
     let (k_in, k_out) = (n_out as i64, n_in as i64);
     let min_stand = (4.0 * n_in * n_out * MIN_CONTRAST).ceil() as i64;
     let mut contrast = vec![f32::MIN; w * h];
+    // Row by row: the box sums of a column band (the table's rows below less those above), then
+    // along it, in slices the compiler can vectorise.
+    let (mut band_in, mut band_out) = (vec![0i64; w + 1], vec![0i64; w + 1]);
     for y in OUTER..h - OUTER {
-        let (li, lo) = (level_sums.rows(y, INNER), level_sums.rows(y, OUTER));
-        for x in OUTER..w - OUTER {
-            let (s_in, s_out) = (li.sum(x, INNER), lo.sum(x, OUTER));
+        level_sums.band(y, INNER, &mut band_in);
+        level_sums.band(y, OUTER, &mut band_out);
+        let s_in = band_in[2 * INNER + 1..].iter().zip(&band_in[..]);
+        let s_out = band_out[2 * OUTER + 1..].iter().zip(&band_out[..]);
+        let sums = s_in.skip(OUTER - INNER).zip(s_out);
+        for (x, ((ri, li), (ro, lo))) in (OUTER..w - OUTER).zip(sums) {
+            let (s_in, s_out) = (ri - li, ro - lo);
             if k_in * s_in - k_out * s_out < min_stand {
                 continue;
             }
@@ -176,7 +179,8 @@ pub fn spots(img: &RgbImage, colour: LedColour) -> Vec<[f64; 2]> {
             let (mut sw, mut sx, mut sy) = (0f64, 0f64, 0f64);
             for yy in y - 1..=y + 1 {
                 for xx in x - 1..=x + 1 {
-                    let k = (level4[yy * w + xx] as f64 / 4.0 - bg).max(0.0);
+                    let at = 3 * (yy * w + xx);
+                    let k = (level4(&img.as_raw()[at..at + 3]) as f64 / 4.0 - bg).max(0.0);
                     sw += k;
                     sx += k * (xx as f64 + 0.5);
                     sy += k * (yy as f64 + 0.5);

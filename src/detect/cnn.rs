@@ -80,9 +80,10 @@ pub struct CnnParams {
     /// Agreement gate of the assist: centre within this fraction of the CNN's a, and a and b
     /// within it too.
     pub assist_agree_fraction: f64,
-    /// With `refine`: where neither the network's ellipse nor the assist takes, look for a ring of
-    /// separate bead spots in the ROI and keep it when the refinement confirms it on the LED
-    /// pixels (ours, [`beads`](super::beads)): close rings and dim ones the network misses.
+    /// With `refine`: where the network calls a ring present but neither its ellipse nor the
+    /// assist takes (and its a is at least [`BEADS_APART_MIN_A_PX`]), look for a ring of separate
+    /// bead spots in the ROI and keep it when confirmed (ours, [`beads`](super::beads)): close
+    /// rings and dim ones whose ellipse the network gets wrong.
     pub beads: bool,
     /// The traditional detector's settings for the assist: `[detect.traditional]`, set by whoever
     /// builds the detector from a configuration (not a key of its own).
@@ -96,6 +97,11 @@ pub struct CnnParams {
     /// it. S path seed 1, 250 frames: CNN-only centres 6.5 px off in the median (refined 0.85).
     pub cnn_centre_sigma_px: f64,
 }
+
+/// Below this semi-major axis (ROI pixels) the network's unconfirmed answer is kept without
+/// looking for separate beads: 24–32 beads around a ring of a < 16 px are under 4 px apart, and
+/// their glows merge into the line the assist fits.
+pub const BEADS_APART_MIN_A_PX: f64 = 16.0;
 
 /// The default [`CnnParams::unconfirmed_threshold`], chosen on data (models/MODEL_CARD.md).
 pub const UNCONFIRMED_THRESHOLD: f64 = 0.75;
@@ -530,11 +536,16 @@ impl Detector for CnnDetector {
     fn detect(&mut self, roi: &RgbImage) -> Option<Detection> {
         let sq = square(roi);
         let (p, e) = self.infer(&sq).ok()?;
-        let answer = (p >= self.params.presence_threshold).then(|| self.checked_answer(roi, p, e));
-        match answer {
-            Some(d) if d.confirmed() => Some(d),
-            unconfirmed => self.bead_ring(roi, p).or(unconfirmed),
+        if p < self.params.presence_threshold {
+            return None;
         }
+        let answer = self.checked_answer(roi, p, e);
+        // The network says a ring is there but the LED pixels do not confirm its ellipse: look
+        // for the ring's separate beads, unless it is so small that they merge.
+        if answer.confirmed() || answer.ellipse.a < BEADS_APART_MIN_A_PX {
+            return Some(answer);
+        }
+        Some(self.bead_ring(roi, p).unwrap_or(answer))
     }
 
     fn confirms(&self) -> bool {
