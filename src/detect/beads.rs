@@ -13,10 +13,11 @@
 //! present but its ellipse is not confirmed (`[detect.cnn] beads`).
 
 use super::cnn::LedColour;
-use super::ellipse_fit::fit_ellipse_direct;
-#[cfg(doc)]
-use super::ellipse_fit::residual_px;
-use super::refine::{led_level4, refine_ellipse, sectors_reached, shows_beads, RefineParams};
+use super::ellipse_fit::{fit_ellipse_direct, radial_distances};
+use super::refine::{
+    channel_index, led_level4, parametric_angles, refine_ellipse, sectors_reached, shows_beads,
+    RefineParams,
+};
 use crate::types::{Ellipse, RgbImage};
 use rand::{Rng, SeedableRng};
 
@@ -96,14 +97,6 @@ impl Sums {
     }
 }
 
-fn colour_channel(c: LedColour) -> usize {
-    match c {
-        LedColour::Red => 0,
-        LedColour::Green => 1,
-        LedColour::Blue => 2,
-    }
-}
-
 /// The bead spots of `img` (sub-pixel centres), strongest first, at most [`MAX_SPOTS`].
 pub fn spots(img: &RgbImage, colour: LedColour) -> Vec<[f64; 2]> {
     let (w, h) = (img.width() as usize, img.height() as usize);
@@ -112,7 +105,7 @@ pub fn spots(img: &RgbImage, colour: LedColour) -> Vec<[f64; 2]> {
     }
     // Summed-area tables of the refinement's level ×4 and of the LED colour's excess over the
     // brighter other channel, in one pass over the pixels.
-    let ch = colour_channel(colour);
+    let ch = channel_index(colour);
     let (o1, o2) = ((ch + 1) % 3, (ch + 2) % 3);
     let level4 = |p: &[u8]| led_level4(p[ch] as i32, p[o1].max(p[o2]) as i32);
     let (level_sums, excess_sums) = Sums::two(img.as_raw(), w, h, |p| {
@@ -200,23 +193,10 @@ pub fn spots(img: &RgbImage, colour: LedColour) -> Vec<[f64; 2]> {
 }
 
 /// Whether each spot lies within [`ON_PX`] + [`ON_FRACTION`]·a of `e`, by the radial distance
-/// of [`residual_px`] (its rotation worked out once for all the spots: the search asks this
-/// hundreds of times an ROI).
+/// of [`radial_distances`].
 fn on_mask<'a>(e: &Ellipse, pts: &'a [[f64; 2]]) -> impl Iterator<Item = (bool, &'a [f64; 2])> {
     let tol = ON_PX + ON_FRACTION * e.a;
-    let (sin, cos) = e.phi.sin_cos();
-    let (u, v, a, b) = (e.u, e.v, e.a, e.b);
-    pts.iter().map(move |q| {
-        let (du, dv) = (q[0] - u, q[1] - v);
-        let (x, y) = (cos * du + sin * dv, -sin * du + cos * dv);
-        let r = (x / a).hypot(y / b);
-        let d = if r > 0.0 {
-            du.hypot(dv) * (1.0 - 1.0 / r).abs()
-        } else {
-            b
-        };
-        (d <= tol, q)
-    })
+    radial_distances(e, pts).map(move |d| d <= tol).zip(pts)
 }
 
 /// The spots on `e` (see [`on_mask`]).
@@ -258,20 +238,7 @@ impl BeadRing {
     /// affine view; a ring is small against its range). The gaps are those in that angle between
     /// neighbours; the largest (the part of the ring the body or the edge hides) is left out.
     pub fn evenly_spaced(&self) -> bool {
-        let e = &self.ellipse;
-        let (sp, cp) = e.phi.sin_cos();
-        let mut ts: Vec<f64> = self
-            .spots
-            .iter()
-            .map(|q| {
-                let (dx, dy) = (q[0] - e.u, q[1] - e.v);
-                let (x, y) = (
-                    (cp * dx + sp * dy) / e.a,
-                    (-sp * dx + cp * dy) / e.b.max(0.5),
-                );
-                y.atan2(x)
-            })
-            .collect();
+        let mut ts: Vec<f64> = parametric_angles(&self.ellipse, &self.spots).collect();
         ts.sort_by(f64::total_cmp);
         let n = ts.len();
         if n < MIN_STEPS + 1 {

@@ -157,23 +157,27 @@ pub fn conic_to_ellipse(c: [f64; 6]) -> Option<Ellipse> {
 /// 1/cos(angle between ray and normal) — good enough to gate fits, and defined everywhere
 /// (a point at the centre counts as b away). Returns NaN for an empty slice.
 pub fn residual_px(e: &Ellipse, points: &[[f64; 2]]) -> f64 {
+    let sum: f64 = radial_distances(e, points).map(|d| d * d).sum();
+    (sum / points.len() as f64).sqrt()
+}
+
+/// The radial distance of [`residual_px`] of each of `points` to `e`, the rotation worked out once.
+pub fn radial_distances<'a>(e: &Ellipse, points: &'a [[f64; 2]]) -> impl Iterator<Item = f64> + 'a {
     let (sin, cos) = e.phi.sin_cos();
-    let mut sum = 0.0;
-    for p in points {
-        let du = p[0] - e.u;
-        let dv = p[1] - e.v;
+    let Ellipse { u, v, a, b, .. } = *e;
+    points.iter().map(move |p| {
+        let du = p[0] - u;
+        let dv = p[1] - v;
         let x = cos * du + sin * dv;
         let y = -sin * du + cos * dv;
         let rho = du.hypot(dv);
-        let r = (x / e.a).hypot(y / e.b);
-        let d = if r > 0.0 {
+        let r = (x / a).hypot(y / b);
+        if r > 0.0 {
             rho * (1.0 - 1.0 / r).abs()
         } else {
-            e.b
-        };
-        sum += d * d;
-    }
-    (sum / points.len() as f64).sqrt()
+            b
+        }
+    })
 }
 
 // ---- 3×3 helpers (no linear-algebra crate needed for this size) ----

@@ -57,7 +57,7 @@ impl Default for RefineParams {
     }
 }
 
-fn channel_index(c: LedColour) -> usize {
+pub(crate) fn channel_index(c: LedColour) -> usize {
     match c {
         LedColour::Green => 1,
         LedColour::Red => 0,
@@ -263,19 +263,30 @@ fn around(e: &Ellipse, pts: &[[f64; 2]]) -> bool {
 
 /// How many of the [`SECTORS`] sectors of `e` the points `pts` reach.
 pub(crate) fn sectors_reached(e: &Ellipse, pts: &[[f64; 2]]) -> usize {
-    let (sp, cp) = e.phi.sin_cos();
     let mut hit = [false; SECTORS];
-    for q in pts {
+    for t in parametric_angles(e, pts) {
+        let t = t.rem_euclid(std::f64::consts::TAU);
+        let k = ((t / std::f64::consts::TAU * SECTORS as f64) as usize).min(SECTORS - 1);
+        hit[k] = true;
+    }
+    hit.iter().filter(|&&h| h).count()
+}
+
+/// The angle of each of `pts` about the centre of `e` in its own frame scaled to a circle
+/// (the parametric angle of a point on it), in (−π, π].
+pub(crate) fn parametric_angles<'a>(
+    e: &'a Ellipse,
+    pts: &'a [[f64; 2]],
+) -> impl Iterator<Item = f64> + 'a {
+    let (sp, cp) = e.phi.sin_cos();
+    pts.iter().map(move |q| {
         let (dx, dy) = (q[0] - e.u, q[1] - e.v);
         let (x, y) = (
             (cp * dx + sp * dy) / e.a,
             (-sp * dx + cp * dy) / e.b.max(0.5),
         );
-        let t = y.atan2(x).rem_euclid(std::f64::consts::TAU);
-        let k = ((t / std::f64::consts::TAU * SECTORS as f64) as usize).min(SECTORS - 1);
-        hit[k] = true;
-    }
-    hit.iter().filter(|&&h| h).count()
+        y.atan2(x)
+    })
 }
 
 /// The beads the bead sweep's ellipse must show along it, each a peak between two dips.
